@@ -1,0 +1,1 @@
+"""gem_occ_ros.core."""

@@ -1,0 +1,47 @@
+"""MapperConfig: the whole configuration, composed of the sections that live next to their code."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from gem_occ_ros.config import NODE_NAME, ConfigSection, load_ros_params, param
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.errors import ConfigError
+from gem_occ_ros.hierarchy.config import HierarchyConfig
+from gem_occ_ros.node_config import NodeConfig
+from gem_occ_ros.predictor.config import PredictorConfig
+
+__all__ = ["MapperConfig"]
+
+
+@dataclass
+class MapperConfig(ConfigSection):
+    """The whole configuration: top-level node inputs plus the mapper, predictor, hierarchy and node sections."""
+
+    cameras: list[str] = param(["camera"], "Camera namespaces; messages of all cameras with one stamp form a group")
+    pose_source: str = param("topic", "Where camera poses come from: <cam>/pose topic or /tf", choices=("topic", "tf"))
+    map_frame: str = param("map", "Frame id of the map (outputs and query default)")
+    map_dir: str = param("maps", "Folder for save_map / load_map; relative paths resolve under it")
+    publish_rate: float = param(1.0, "Rate (Hz) of the occupied voxel cloud and graph outputs", min=0.0, max=100.0)
+    mapper: CoreConfig = field(default_factory=CoreConfig)
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    hierarchy: HierarchyConfig = field(default_factory=HierarchyConfig)
+    node: NodeConfig = field(default_factory=NodeConfig)
+
+    def validate(self, *, prefix: str = "") -> None:
+        if not self.cameras:
+            raise ConfigError(f"{prefix}cameras: needs at least one camera namespace")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ConfigError(f"{prefix}cameras: duplicate namespaces in {self.cameras}")
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MapperConfig:
+        """Read a ROS 2 parameters file (``gem_occ: ros__parameters: ...``)."""
+        return cls.from_dict(load_ros_params(Path(path), node_name))
+
+    def to_yaml(self, path: str | Path, *, node_name: str = NODE_NAME) -> None:
+        """Write as a ROS 2 parameters file that ``from_yaml`` and ``--params-file`` read."""
+        Path(path).write_text(yaml.safe_dump({node_name: {"ros__parameters": self.to_dict()}}, sort_keys=False))
