@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 
 from gem_occ_ros.cli import COMMANDS, build_parser
 
 
-def test_every_registered_command_module_that_exists_is_reachable():
+def test_every_command_whose_module_exists_is_reachable():
     parser = build_parser()
-    text = parser.format_help()
-    assert "COMMAND" in text
-    for name in COMMANDS:
-        if " " not in name:
+    for name, (module, _help) in COMMANDS.items():
+        try:
+            if importlib.util.find_spec(module) is None:
+                continue
+        except ModuleNotFoundError:  # its parent package is not there yet
             continue
-        group = name.split(" ")[0]
-        # A group appears once any of its modules exists.
-        assert group in text or not any(n.startswith(group + " ") for n in COMMANDS)
+        # parse_known_args raises SystemExit for an unknown sub-command; --help would exit 0.
+        try:
+            parser.parse_args([*name.split(" "), "--help"])
+        except SystemExit as exc:
+            assert exc.code == 0, f"gem-occ {name} is not registered"
 
 
 def test_unknown_command_exits_non_zero():
