@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,7 +15,15 @@ from gem_occ_ros.errors import DataError
 from gem_occ_ros.labels import CLASS_COLORS, NUM_CLASSES
 from gem_occ_ros.types import Observation
 
-__all__ = ["FrameSet", "augment_batch", "load_sequences", "synthetic_frames"]
+__all__ = [
+    "FrameSet",
+    "augment_batch",
+    "find_sequences",
+    "frame_from_observation",
+    "iter_observations",
+    "load_sequences",
+    "synthetic_frames",
+]
 
 
 @dataclass
@@ -86,14 +94,9 @@ def frame_from_observation(obs: Observation, size: tuple[int, int]) -> tuple[np.
     return rgb, _nearest(depth, size), _nearest(sem, size), np.float32(obs.K[0, 0] / w)
 
 
-def load_sequences(
-    dirs: Iterable[str | Path], *, size: tuple[int, int], stride: int = 1, progress: bool = False
-) -> FrameSet:
-    """Every ``stride``-th frame of the HIOcc sequences under ``dirs`` at ``size`` = (width, height).
-
-    A directory that is not itself a sequence is searched one level down for sequences.
-    """
-    from gem_occ_ros.data.sequence import HIOccSequence  # the data layer; imported only when training
+def find_sequences(dirs: Iterable[str | Path]) -> list[Path]:
+    """The HIOcc sequences named by ``dirs``: each is a sequence, or a folder of sequences (one level)."""
+    from gem_occ_ros.data.sequence import HIOccSequence  # the data layer; imported only when needed
 
     seqs: list[Path] = []
     for d in dirs:
@@ -107,7 +110,30 @@ def load_sequences(
             subs = sorted(p for p in d.iterdir() if p.is_dir())
             if not subs:
                 raise
-            seqs.extend(subs)
+            for p in subs:
+                HIOccSequence.open(p)  # a folder of sequences holds only sequences: fail loudly otherwise
+                seqs.append(p)
+    return seqs
+
+
+def iter_observations(dirs: Iterable[str | Path], *, stride: int = 1) -> Iterator[Observation]:
+    """Every ``stride``-th observation of the sequences under ``dirs``."""
+    from gem_occ_ros.data.sequence import HIOccSequence
+
+    for s in find_sequences(dirs):
+        for i, obs in enumerate(HIOccSequence.open(s)):
+            if i % stride == 0:
+                yield obs
+
+
+def load_sequences(
+    dirs: Iterable[str | Path], *, size: tuple[int, int], stride: int = 1, progress: bool = False
+) -> FrameSet:
+    """Every ``stride``-th frame of the HIOcc sequences under ``dirs`` at ``size`` = (width, height)."""
+    from gem_occ_ros.data.sequence import HIOccSequence
+
+    dirs = list(dirs)
+    seqs = find_sequences(dirs)
     out: list[tuple] = []
     names: list[str] = []
     it: Iterable[Path] = seqs
@@ -116,8 +142,7 @@ def load_sequences(
 
         it = tqdm(seqs, desc="loading", unit="seq")
     for s in it:
-        seq = HIOccSequence.open(s)
-        for i, obs in enumerate(seq):
+        for i, obs in enumerate(HIOccSequence.open(s)):
             if i % stride:
                 continue
             out.append(frame_from_observation(obs, size))
