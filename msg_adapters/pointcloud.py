@@ -45,6 +45,7 @@ _HOST_BIG = sys.byteorder == "big"
 _SKIPPED_NAMES = ("", "_")  # PCL pads with unnamed / "_" fields; they carry no data
 
 
+@guard("rgb")
 def pack_rgb(rgb: np.ndarray) -> np.ndarray:
     """(N, 3) uint8 RGB -> (N,) float32 holding the bits of uint32 0x00RRGGBB, as RViz reads the ``rgb`` field."""
     rgb = np.asarray(rgb, dtype=np.uint8)
@@ -52,6 +53,7 @@ def pack_rgb(rgb: np.ndarray) -> np.ndarray:
     return packed.astype(np.uint32).view(np.float32)
 
 
+@guard("rgb")
 def unpack_rgb(packed: np.ndarray) -> np.ndarray:
     """(N,) float32 packed colours -> (N, 3) uint8 RGB (bit-exact inverse of ``pack_rgb``)."""
     u = np.ascontiguousarray(packed, dtype=np.float32).view(np.uint32)
@@ -61,6 +63,7 @@ def unpack_rgb(packed: np.ndarray) -> np.ndarray:
 _PACKED_BY_LABEL: np.ndarray | None = None
 
 
+@guard("labels")
 def label_rgb(labels: np.ndarray) -> np.ndarray:
     """Packed float32 class colours of label ids 0..255 (colours from ``gem_occ_ros.labels.label_colors``)."""
     global _PACKED_BY_LABEL

@@ -39,6 +39,7 @@ def _finite(values: tuple[float, ...], field: str) -> tuple[float, ...]:
     return vals
 
 
+@guard("orientation")
 def quaternion_to_matrix(x: float, y: float, z: float, w: float, *, tol: float = QUAT_TOL) -> np.ndarray:
     """Return the (3, 3) rotation of quaternion (x, y, z, w), normalized; raise if NaN or |q| is off by > tol."""
     return _quat_to_R((x, y, z, w), "orientation", tol)
@@ -132,9 +133,12 @@ def _check_matrix(T: Any, tol: float) -> np.ndarray:
     return T
 
 
+@guard("R")
 def matrix_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     """Return the unit quaternion (x, y, z, w), w >= 0, of a (3, 3) rotation (Shepperd's method, stable)."""
     R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise AdapterError("R", f"expected a finite 3x3 rotation, got shape {R.shape}")
     m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
     tr = m00 + m11 + m22
     # Pick the largest of 4w^2, 4x^2, 4y^2, 4z^2 to divide by, avoiding cancellation near 180 degrees.

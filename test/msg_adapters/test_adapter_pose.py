@@ -165,3 +165,10 @@ def test_not_a_pose():
         pose_to_matrix(object())
     with pytest.raises(AdapterError, match="msg_type: expected a geometry_msgs/msg/PoseStamped class"):
         matrix_to_pose_stamped(np.eye(4), msg_type=type(matrix_to_pose(np.eye(4))))
+
+
+def test_bad_rotation_inputs():
+    with pytest.raises(AdapterError, match="R: expected a finite 3x3 rotation"):
+        matrix_to_quaternion(np.eye(4))
+    with pytest.raises(AdapterError, match="orientation: not numbers"):
+        quaternion_to_matrix("a", 0, 0, 1)
