@@ -1,6 +1,11 @@
 # GEM-Occ parameters (ROS 2 parameters file; also read by MapperConfig.from_yaml and gem-occ replay).
 gem_occ:
   ros__parameters:
+    cameras: ["camera"]            # camera namespaces; same stamp across cameras = one pano-centric group
+    pose_source: topic             # topic (<cam>/pose) | tf (map -> image frame_id from /tf, /tf_static)
+    map_frame: map
+    map_dir: maps                  # save_map / load_map paths resolve under it (relative to the working dir)
+    publish_rate: 1.0              # Hz of gem_occ/occupied_voxels and the submap graph; 0 = off
     predictor:
       mode: oracle                 # rgbd | rgb | oracle
       weights: ""                  # empty = weights shipped in the package
@@ -17,3 +22,26 @@ gem_occ:
       min_support: 3
       max_rel_sigma: 0.5
       min_confidence: 0.0
+    node:
+      queue_size: 4                # frames waiting for the worker
+      queue_policy: drop_oldest    # drop_oldest | keep_latest
+      sync_slop: 0.02              # s: approximate stamp match after the exact one
+      sync_timeout: 0.5            # s: wait for pose / TF / camera_info, then drop (counted)
+      optional_timeout: 0.1        # s: wait for depth / semantic, then go on without
+      stream_idle_timeout: 2.0     # s: a stream silent this long is not waited for
+      camera_info_latest: true     # use the newest camera_info when none matches the stamp
+      max_pending: 30              # images per camera waiting for their streams
+      tf_cache_time: 10.0          # s of /tf history (/tf_static never expires)
+      tf_tolerance: 0.0            # s a stamp may lie outside the /tf history (nearest transform used)
+      input_reliability: best_effort   # best_effort (sensor data) | reliable
+      input_depth: 5
+      publish_scope: local         # local | submap | map
+      publish_resolution: 0.05     # m
+      local_radius: 4.0            # m half-width of the local scope around the camera
+      max_publish_cells: 4000000
+      diagnostics_period: 1.0      # s
+      warn_period: 5.0             # s between repeats of one warning
+      max_query_cells: 4000000     # query_occupancy refuses larger requests
+      autosave_period: 0.0         # s; 0 = never
+      autosave_on_shutdown: false
+      autosave_path: autosave.gemocc   # relative to map_dir

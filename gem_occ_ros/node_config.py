@@ -1,10 +1,15 @@
-"""Configuration of the ROS 2 node (section ``node``); plain data, no rclpy import."""
+"""Configuration of the ROS 2 node and its pipeline (section ``node``); plain data, no rclpy import.
+
+The same section drives ``gem_occ_node`` and the offline replay (``MappingPipeline``), so replay
+synchronizes, queues and drops exactly as the node would.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from gem_occ_ros.config import ConfigSection, param
+from gem_occ_ros.errors import ConfigError
 
 __all__ = ["NodeConfig"]
 
@@ -13,4 +18,83 @@ __all__ = ["NodeConfig"]
 class NodeConfig(ConfigSection):
     """Queues, synchronization, QoS, outputs and services of ``gem_occ_node``."""
 
+    # --- queue between the callbacks and the worker
     queue_size: int = param(4, "Frames waiting for the worker; beyond it the policy drops", min=1, max=1000)
+    queue_policy: str = param(
+        "drop_oldest",
+        "When the worker falls behind: drop_oldest keeps a FIFO of queue_size frames and drops the oldest; "
+        "keep_latest keeps only the newest waiting frame (lowest latency)",
+        choices=("drop_oldest", "keep_latest"),
+    )
+    # --- stamp synchronization
+    sync_slop: float = param(
+        0.02,
+        "Approximate stamp match (s): a stream's nearest message within this of the image matches",
+        min=0.0,
+        max=5.0,
+    )
+    sync_timeout: float = param(
+        0.5,
+        "Wait (s, in message time or wall time) for a required stream (pose / TF, camera_info) before the frame "
+        "is dropped and counted",
+        min=0.0,
+        max=60.0,
+    )
+    optional_timeout: float = param(
+        0.1, "Wait (s) for an optional stream (depth, semantic) before the frame goes on without it", min=0.0, max=60.0
+    )
+    stream_idle_timeout: float = param(
+        2.0,
+        "A stream silent for longer than this (s) is not waited for (e.g. a camera without a semantic topic, "
+        "a camera_info published once)",
+        min=0.0,
+        max=3600.0,
+    )
+    camera_info_latest: bool = param(
+        True, "Use the latest camera_info when none is within sync_slop of the image (intrinsics rarely change)"
+    )
+    max_pending: int = param(
+        30, "Images per camera waiting for their streams; beyond it the oldest is dropped and counted", min=1
+    )
+    # --- TF (pose_source: tf)
+    tf_cache_time: float = param(
+        10.0, "Seconds of /tf history kept for interpolation (/tf_static never expires)", min=0.1
+    )
+    tf_tolerance: float = param(
+        0.0,
+        "A stamp up to this (s) outside the /tf history uses the nearest transform instead of failing",
+        min=0.0,
+        max=10.0,
+    )
+    # --- input QoS
+    input_reliability: str = param(
+        "best_effort",
+        "QoS reliability of the camera inputs (best_effort = sensor data; reliable to match a reliable-only publisher)",
+        choices=("best_effort", "reliable"),
+    )
+    input_depth: int = param(5, "QoS history depth of each camera input", min=1, max=1000)
+    # --- outputs
+    publish_scope: str = param(
+        "local",
+        "Region of gem_occ/occupied_voxels: local = a box around the latest camera; submap = the active submap; "
+        "map = the whole map",
+        choices=("local", "submap", "map"),
+    )
+    publish_resolution: float = param(0.05, "Voxel size (m) of gem_occ/occupied_voxels", min=0.005, max=2.0)
+    local_radius: float = param(4.0, "Half-width (m) of the local publish box around the camera", min=0.1, max=100.0)
+    max_publish_cells: int = param(
+        4_000_000, "Grid cells a published cloud may sample; a larger scope is cropped around the camera", min=1
+    )
+    diagnostics_period: float = param(1.0, "Period (s) of /diagnostics", min=0.1, max=3600.0)
+    warn_period: float = param(5.0, "The same warning is logged at most once per this many seconds", min=0.0)
+    # --- services
+    max_query_cells: int = param(
+        4_000_000, "query_occupancy refuses requests of more points or box cells than this", min=1
+    )
+    autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
+    autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
+    autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")
+
+    def validate(self, *, prefix: str = "") -> None:
+        if not self.autosave_path:
+            raise ConfigError(f"{prefix}autosave_path: must not be empty")
