@@ -4,7 +4,8 @@
 contain: topics of unknown types or of a serialization other than CDR are skipped with one message each, a
 message that does not deserialize is skipped with a message, and a damaged file (truncated recording, corrupt
 chunk or page) ends the stream with a ``DataError`` after every message read before it was yielded. An MCAP
-file without a valid summary (a recording that was killed) is read record by record.
+file without a valid summary (a recording that was killed) is read record by record; a sqlite3 file that the
+rosbags reader refuses is scanned row by row.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.rosbag2 import ReaderError
 
 from gem_occ_ros.bag._mcap_stream import McapStreamFile
+from gem_occ_ros.bag._sqlite_scan import SqliteScanFile
 from gem_occ_ros.bag.typestore import BagTypes, normalize_msgtype, parse_definition
 from gem_occ_ros.errors import DataError
 
@@ -109,15 +111,19 @@ class _RosbagsFile:
         self.reader.close()
 
 
-def _open_file(path: Path, warn: Callable[[str], None]) -> _RosbagsFile | McapStreamFile:
+_Source = _RosbagsFile | McapStreamFile | SqliteScanFile
+
+
+def _open_file(path: Path, warn: Callable[[str], None]) -> _Source:
     try:
         return _RosbagsFile(path)
-    except (ReaderError, OSError, ValueError, KeyError) as exc:
-        if path.suffix == ".mcap" and path.is_file():
+    except Exception as exc:  # ReaderError, OSError, and sqlite (apsw) errors, which derive from Exception only
+        if path.suffix == ".mcap":
             warn(f"{path}: {exc} - reading it record by record (truncated or unindexed recording?)")
             return McapStreamFile(path)
-        raise DataError(f"{path}: cannot open ({exc})") from exc
-    except Exception as exc:  # sqlite (apsw) errors for damaged .db3 files derive from Exception only
+        if path.suffix == ".db3":
+            warn(f"{path}: {exc} - scanning its rows in storage order")
+            return SqliteScanFile(path)
         raise DataError(f"{path}: cannot open ({type(exc).__name__}: {exc})") from exc
 
 
@@ -164,7 +170,7 @@ class BagReader:
         self.skipped: Counter[str] = Counter()
         self.read_count = 0
         self.storage = ""
-        self._files: list[_RosbagsFile | McapStreamFile] = []
+        self._files: list[_Source] = []
         self._stack: ExitStack | None = None
         self._warned: set[str] = set()
 
@@ -309,7 +315,7 @@ class BagReader:
             self.read_count += 1
             yield msg
 
-    def _guarded(self, src: _RosbagsFile | McapStreamFile, topics: Collection[str] | None) -> Iterator[BagMessage]:
+    def _guarded(self, src: _Source, topics: Collection[str] | None) -> Iterator[BagMessage]:
         n = 0
         try:
             for msg in src.messages(topics):
