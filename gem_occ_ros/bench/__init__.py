@@ -1,0 +1,1 @@
+"""Benchmark commands of ``gem-occ bench`` (one module per command)."""

@@ -1,0 +1,313 @@
+"""Free-space evidence (Appendix B.2): the sparse free-space cache R_free and negative log-odds for Gaussians.
+
+Projective formulation, chosen because its cost is one projection per memory Gaussian instead of a march per
+ray through the Gaussians: every memory Gaussian j in front of the camera is projected into the depth
+image; over the pixels its footprint covers (up to ``free_window`` px) the smallest valid measured depth D
+is taken, so that a Gaussian near a depth edge counts as hit when any of its pixels sees it. With s_j the
+Gaussian's std-dev along the viewing ray and s_m the measurement's sigma_par, the overlap of its support
+with the visible free segment [0, D - k s_m] is beta = Phi((D - k s_m - z_j) / s_j) (k = ``free_margin``).
+Gaussians behind the hit get beta ~ 0 and are untouched; updates with beta < ``free_min_beta`` are dropped.
+Then l_j -= beta Delta l_free (clamped) and the Gaussian's free-contradiction count goes up.
+
+The cache is a hash of coarse voxels (``free_voxel``), each with a ray count and a 4x4x4 bit mask of
+sub-cells crossed by free rays; it is never a dense tensor. Rays (every ``free_ray_stride``-th pixel) mark
+sub-cells up to D - (k s_m + sub-cell diagonal), so a marked sub-cell lies before the hit. A query point is
+FREE only where its sub-cell is marked and its voxel has at least ``free_min_count`` rays; everything never
+crossed, in particular space behind a first hit, stays UNKNOWN.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.evidence import clean_depth
+from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.types import LocalEvidence
+
+__all__ = ["FreeSpaceCache", "apply_free_beta", "free_space_beta"]
+
+_SQRT1_2 = 1.0 / math.sqrt(2.0)
+
+
+@nb.njit(cache=True, parallel=True)
+def _beta_kernel(mu, cov, depth, sig, K, R_cw, t_cw, cam, k_margin, window, beta):
+    n = mu.shape[0]
+    h, w = depth.shape
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    f = 0.5 * (fx + fy)
+    for j in nb.prange(n):
+        x = R_cw[2, 0] * mu[j, 0] + R_cw[2, 1] * mu[j, 1] + R_cw[2, 2] * mu[j, 2] + t_cw[2]
+        if x <= 1e-3:
+            continue
+        px = R_cw[0, 0] * mu[j, 0] + R_cw[0, 1] * mu[j, 1] + R_cw[0, 2] * mu[j, 2] + t_cw[0]
+        py = R_cw[1, 0] * mu[j, 0] + R_cw[1, 1] * mu[j, 1] + R_cw[1, 2] * mu[j, 2] + t_cw[1]
+        iu = int(np.floor(fx * px / x + cx + 0.5))
+        iv = int(np.floor(fy * py / x + cy + 0.5))
+        if iu < 0 or iv < 0 or iu >= w or iv >= h:
+            continue
+        # Viewing ray in the world and the Gaussian's spread along and across it.
+        rx = mu[j, 0] - cam[0]
+        ry = mu[j, 1] - cam[1]
+        rz = mu[j, 2] - cam[2]
+        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        rx /= rn
+        ry /= rn
+        rz /= rn
+        c = cov[j]
+        s_ray2 = (
+            c[0] * rx * rx + c[3] * ry * ry + c[5] * rz * rz + 2.0 * (c[1] * rx * ry + c[2] * rx * rz + c[4] * ry * rz)
+        )
+        s_ray = math.sqrt(max(s_ray2, 1e-12))
+        s_perp = math.sqrt(max(0.5 * (c[0] + c[3] + c[5] - s_ray2), 0.0))
+        rad = min(window, int(2.0 * s_perp * f / x))
+        dmin = 1e30
+        smin = 0.0
+        for v in range(max(iv - rad, 0), min(iv + rad + 1, h)):
+            for u in range(max(iu - rad, 0), min(iu + rad + 1, w)):
+                d = depth[v, u]
+                if d > 0.0 and d < dmin:
+                    dmin = d
+                    smin = sig[v, u]
+        if dmin >= 1e30:
+            continue
+        # z-depth of the Gaussian vs the measured z-depth; s_ray converted from range to z units.
+        zr = x / rn
+        arg = (dmin - k_margin * smin - x) / (s_ray * zr)
+        b = 0.5 * math.erfc(-arg * _SQRT1_2)
+        if b > beta[j]:
+            beta[j] = b
+
+
+def free_space_beta(
+    store: GaussianStore,
+    ev: LocalEvidence,
+    cfg: CoreConfig,
+    *,
+    beta: np.ndarray | None = None,
+    cleaned: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Overlap beta (n,) of each memory Gaussian with the free segment of ``ev``'s rays (max into ``beta``).
+
+    ``cleaned`` reuses ``evidence.clean_depth(ev, cfg)``.
+    """
+    if beta is None:
+        beta = np.zeros(store.n, dtype=np.float64)
+    if store.n == 0:
+        return beta
+    depth, sig = cleaned if cleaned is not None else clean_depth(ev, cfg)
+    T = np.asarray(ev.T_world_cam, dtype=np.float64)
+    R_cw = T[:3, :3].T.copy()
+    t_cw = -R_cw @ T[:3, 3]
+    _beta_kernel(
+        store.mu, store.cov, depth, sig, np.asarray(ev.K, dtype=np.float64), R_cw, t_cw, T[:3, 3].copy(),
+        float(cfg.free_margin), int(cfg.free_window), beta,
+    )  # fmt: skip
+    return beta
+
+
+@nb.njit(cache=True, parallel=True)
+def _apply_beta(beta, logodds, free_count, min_beta, dl_free, lmin):
+    n = beta.shape[0]
+    hits = np.zeros(n, dtype=np.bool_)
+    for j in nb.prange(n):
+        b = beta[j]
+        if b >= min_beta:
+            logodds[j] = max(logodds[j] - b * dl_free, lmin)
+            if free_count[j] < 65535:
+                free_count[j] += 1
+            hits[j] = True
+    return hits
+
+
+def apply_free_beta(store: GaussianStore, beta: np.ndarray, cfg: CoreConfig) -> int:
+    """l -= beta Delta l_free (clamped at logodds_min) where beta >= free_min_beta; returns how many changed."""
+    if store.n == 0:
+        return 0
+    hits = _apply_beta(beta, store.logodds, store.free_count, cfg.free_min_beta, cfg.dl_free, cfg.logodds_min)
+    return int(hits.sum())
+
+
+# ---------------------------------------------------------------------------------------- the free cache
+
+
+@nb.njit(cache=True)
+def _march(depth, sig, K, T, stride, vox, k_margin, keys, counts, masks, used, max_used, start):
+    """March the rays of every ``stride``-th pixel (row-major ray index) from ray ``start`` on; stop before a
+    ray that could overfill the table. Returns (next ray, used slots, rays cast)."""
+    h, w = depth.shape
+    off = stride // 2
+    nu = (w - off + stride - 1) // stride
+    nv = (h - off + stride - 1) // stride
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    sub = vox / 4.0
+    step = sub  # one sample per sub-cell length: a corner clipped by a ray may stay unmarked (conservative)
+    diag = math.sqrt(3.0) * sub
+    inv_vox = 1.0 / vox
+    ox, oy, oz = T[0, 3], T[1, 3], T[2, 3]
+    cast = 0
+    for r in range(start, nu * nv):
+        v = off + (r // nu) * stride
+        u = off + (r % nu) * stride
+        d = depth[v, u]
+        if not d > 0:
+            continue
+        xc = (u - cx) / fx
+        yc = (v - cy) / fy
+        dx = T[0, 0] * xc + T[0, 1] * yc + T[0, 2]
+        dy = T[1, 0] * xc + T[1, 1] * yc + T[1, 2]
+        dz = T[2, 0] * xc + T[2, 1] * yc + T[2, 2]
+        nr = math.sqrt(dx * dx + dy * dy + dz * dz)
+        s_end = d * nr - (k_margin * sig[v, u] + diag)
+        if s_end <= 0.0:
+            continue
+        n_steps = int(s_end / step) + 1
+        # Worst case: every step enters a new voxel.
+        if used + n_steps > max_used:
+            return r, used, cast
+        cast += 1
+        dx /= nr
+        dy /= nr
+        dz /= nr
+        last = -1
+        slot = -1
+        for q in range(n_steps):
+            s = min(q * step, s_end)
+            fxv = (ox + s * dx) * inv_vox
+            fyv = (oy + s * dy) * inv_vox
+            fzv = (oz + s * dz) * inv_vox
+            ix = int(np.floor(fxv))
+            iy = int(np.floor(fyv))
+            iz = int(np.floor(fzv))
+            k = cell_key(ix, iy, iz)
+            if k != last:
+                slot, new = insert_slot(keys, k)
+                if new:
+                    used += 1
+                counts[slot] += 1
+                last = k
+            bx = min(int((fxv - ix) * 4.0), 3)
+            by = min(int((fyv - iy) * 4.0), 3)
+            bz = min(int((fzv - iz) * 4.0), 3)
+            masks[slot] |= np.int64(1) << np.int64(bx * 16 + by * 4 + bz)
+    return nu * nv, used, cast
+
+
+@nb.njit(cache=True, parallel=True)
+def _lookup(points, keys, counts, masks, vox, min_count):
+    n = points.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    inv_vox = 1.0 / vox
+    for i in nb.prange(n):
+        fxv = points[i, 0] * inv_vox
+        fyv = points[i, 1] * inv_vox
+        fzv = points[i, 2] * inv_vox
+        ix = int(np.floor(fxv))
+        iy = int(np.floor(fyv))
+        iz = int(np.floor(fzv))
+        s = find_slot(keys, cell_key(ix, iy, iz))
+        if s < 0 or counts[s] < min_count:
+            continue
+        bx = min(int((fxv - ix) * 4.0), 3)
+        by = min(int((fyv - iy) * 4.0), 3)
+        bz = min(int((fzv - iz) * 4.0), 3)
+        out[i] = (masks[s] >> np.int64(bx * 16 + by * 4 + bz)) & np.int64(1) == 1
+    return out
+
+
+class FreeSpaceCache:
+    """Sparse free-space cache R_free: hashed coarse voxels with ray counts and 4x4x4 free sub-cell masks.
+
+    Self-contained like GaussianStore, so a submap can own one.
+
+    Args:
+        voxel: Coarse voxel size (m).
+    """
+
+    def __init__(self, voxel: float = 0.1) -> None:
+        self.voxel = float(voxel)
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget all free space."""
+        self._keys = new_table(1024)
+        self._vals = np.zeros((self._keys.shape[0], 2), dtype=np.int64)  # (count, mask)
+        self.used = 0
+
+    def __len__(self) -> int:
+        return self.used
+
+    def integrate(
+        self, ev: LocalEvidence, cfg: CoreConfig, *, cleaned: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> int:
+        """Cast the free-space rays of ``ev`` (every ``free_ray_stride``-th valid pixel); returns rays cast."""
+        depth, sig = cleaned if cleaned is not None else clean_depth(ev, cfg)
+        K = np.asarray(ev.K, dtype=np.float64)
+        T = np.asarray(ev.T_world_cam, dtype=np.float64)
+        s = int(cfg.free_ray_stride)
+        total = (depth.shape[0] - s // 2 + s - 1) // s * ((depth.shape[1] - s // 2 + s - 1) // s)
+        start = cast = 0
+        while start < total:
+            self._keys, self._vals = grow_table(self._keys, self._vals, self.used, 4096)
+            # Column views: the kernel writes through them into the table.
+            start, self.used, c = _march(
+                depth, sig, K, T, s, self.voxel, float(cfg.free_margin),
+                self._keys, self._vals[:, 0], self._vals[:, 1], self.used, self._keys.shape[0] // 2, start,
+            )  # fmt: skip
+            cast += c
+            if start < total:
+                # Table half full: grow it before going on.
+                self._keys, self._vals = grow_table(self._keys, self._vals, self._keys.shape[0], 4096)
+        return int(cast)
+
+    def is_free(self, points: np.ndarray, *, min_count: int = 1) -> np.ndarray:
+        """(N,) bool: the point's sub-cell was crossed by a free ray and its voxel has >= ``min_count`` rays."""
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.used == 0 or pts.shape[0] == 0:
+            return np.zeros(pts.shape[0], dtype=bool)
+        return _lookup(pts, self._keys, self._vals[:, 0], self._vals[:, 1], self.voxel, int(min_count))
+
+    # ------------------------------------------------------------------ partitioning and persistence
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Occupied entries only: keys (M,) int64, counts (M,) int64, masks (M,) int64."""
+        sel = self._keys != EMPTY_KEY
+        return {"keys": self._keys[sel].copy(), "counts": self._vals[sel, 0].copy(), "masks": self._vals[sel, 1].copy()}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], *, voxel: float) -> FreeSpaceCache:
+        """Inverse of ``arrays``."""
+        cache = cls(voxel)
+        keys = np.asarray(arrays["keys"], dtype=np.int64)
+        vals = np.stack([np.asarray(arrays["counts"], np.int64), np.asarray(arrays["masks"], np.int64)], axis=1)
+        cache._insert(keys, vals)
+        return cache
+
+    def extend(self, other: FreeSpaceCache) -> None:
+        """Union with ``other`` (same voxel size): counts add, masks OR."""
+        if other.voxel != self.voxel:
+            raise ValueError("FreeSpaceCache.extend: voxel sizes differ")
+        a = other.arrays()
+        self._insert(a["keys"], np.stack([a["counts"], a["masks"]], axis=1))
+
+    def _insert(self, keys: np.ndarray, vals: np.ndarray) -> None:
+        self._keys, self._vals = grow_table(self._keys, self._vals, self.used, int(keys.size))
+        self.used = int(_merge_entries(self._keys, self._vals, keys, vals, self.used))
+
+    def memory_bytes(self) -> int:
+        """Bytes of the table (keys and values, all slots)."""
+        return int(self._keys.nbytes + self._vals.nbytes)
+
+
+@nb.njit(cache=True)
+def _merge_entries(keys, vals, new_keys, new_vals, used):
+    for i in range(new_keys.shape[0]):
+        s, new = insert_slot(keys, new_keys[i])
+        if new:
+            used += 1
+        vals[s, 0] += new_vals[i, 0]
+        vals[s, 1] |= new_vals[i, 1]
+    return used

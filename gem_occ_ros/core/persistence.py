@@ -1,0 +1,115 @@
+"""Map files (``.gemocc``): a versioned, documented npz, written atomically, read without pickle.
+
+Layout (numpy ``.npz``, i.e. a zip of ``.npy`` arrays, all plain dtypes):
+
+- ``header_sha256``: ASCII hex SHA-256 of the header bytes;
+- ``header``: uint8 bytes of a UTF-8 JSON object ``{"format": "gem_occ_map", "version": 1,
+  "config": {...MapperConfig.to_dict()...}, "counts": {"gaussians": N, "free_voxels": M},
+  "state": {...mapper counters...}, "arrays": {name: {"dtype", "shape", "sha256"}}}``;
+- ``g_<field>`` for every per-Gaussian field of ``store.FIELDS`` (mu, cov, logodds, prob, weight, count,
+  free_count, stamp), N rows each;
+- ``h_cell_of``, ``h_next``, ``h_keys``, ``h_heads``: the store's spatial hash as it was, so neighbour lists
+  keep their order and a loaded map answers queries bit for bit as the saved one;
+- ``f_keys``, ``f_counts``, ``f_masks``: the occupied entries of the free-space cache.
+
+Every array's SHA-256 is in the header, so a truncated or altered file raises MapFormatError instead of
+loading a different map. Writing goes to a temporary file in the same folder, is fsynced, then renamed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gem_occ_ros.errors import MapFormatError
+
+__all__ = ["FORMAT", "VERSION", "read_map_file", "write_map_file"]
+
+FORMAT = "gem_occ_map"
+VERSION = 1
+
+
+def _digest(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def _hex_blob(blob: np.ndarray) -> np.ndarray:
+    return np.frombuffer(_digest(blob).encode("ascii"), dtype=np.uint8)
+
+
+def write_map_file(path: str | Path, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` plus a JSON header atomically (tmp file, fsync, rename)."""
+    path = Path(path)
+    if "header" in arrays or "header_sha256" in arrays:
+        raise ValueError("'header' and 'header_sha256' are reserved array names")
+    meta = {name: {"dtype": a.dtype.str, "shape": list(a.shape), "sha256": _digest(a)} for name, a in arrays.items()}
+    head = {"format": FORMAT, "version": VERSION, **header, "arrays": meta}
+    blob = np.frombuffer(json.dumps(head, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, header=blob, header_sha256=_hex_blob(blob), **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    try:
+        # Make the rename itself durable.
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+
+
+def read_map_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read and verify a map file: (header, arrays). MapFormatError when missing, truncated, tampered, or newer."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise MapFormatError(f"{path}: no such map file") from exc
+    except OSError as exc:
+        raise MapFormatError(f"{path}: cannot read: {exc}") from exc
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+        raise MapFormatError(f"{path}: not a readable map file (truncated or corrupt): {exc}") from exc
+    if "header" not in arrays or "header_sha256" not in arrays:
+        raise MapFormatError(f"{path}: no header: not a gem_occ map")
+    blob = arrays.pop("header")
+    if not np.array_equal(arrays.pop("header_sha256"), _hex_blob(blob)):
+        raise MapFormatError(f"{path}: header fails its checksum (file altered or damaged)")
+    try:
+        head = json.loads(blob.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MapFormatError(f"{path}: header is not valid JSON") from exc
+    if not isinstance(head, dict) or head.get("format") != FORMAT:
+        raise MapFormatError(
+            f"{path}: not a gem_occ map (format {head.get('format') if isinstance(head, dict) else '?'})"
+        )
+    version = head.get("version")
+    if not isinstance(version, int) or version > VERSION or version < 1:
+        raise MapFormatError(f"{path}: unsupported map format version {version!r} (this build reads 1..{VERSION})")
+    meta = head.get("arrays")
+    if not isinstance(meta, dict) or set(meta) != set(arrays):
+        raise MapFormatError(f"{path}: the arrays in the file do not match its header")
+    for name, a in arrays.items():
+        m = meta[name]
+        if a.dtype.str != m.get("dtype") or list(a.shape) != m.get("shape") or _digest(a) != m.get("sha256"):
+            raise MapFormatError(f"{path}: array {name!r} fails its checksum (file altered or damaged)")
+    return head, arrays

@@ -1,0 +1,234 @@
+"""Occupancy queries of a GaussianStore (+ FreeSpaceCache) at points and on dense boxes (Appendix B.2).
+
+kappa_j(x) = exp(-1/2 d^T Sigma_j^-1 d), pi_j = sigmoid(l_j) and, as GEM-Occ does (pi inside the product),
+P_occ(x) = 1 - prod_j (1 - pi_j kappa_j(x)), P_sem(x) = sum_j pi_j kappa_j p_j / (sum_k pi_k kappa_k + eps).
+Gaussians contribute within ``query_cutoff`` sigmas (their 3-sigma support by default). State: OCCUPIED if
+P_occ > tau_occ, else FREE where the free cache says so, else UNKNOWN; label = argmax P_sem + 1 where
+OCCUPIED (0 otherwise); label_prob = max P_sem.
+
+Point queries visit the 27 hash cells around each point (config guarantees every contributing Gaussian is
+within one cell). Dense boxes splat each Gaussian into the cells of its cutoff box instead, in x-slabs per
+thread so every cell sums its Gaussians in index order (deterministic). Both accumulate log(1 - pi kappa).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.gaussian_math import precisions, quad6
+from gem_occ_ros.core.spatial_hash import cell_key, find_slot
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.errors import InputError
+from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
+from gem_occ_ros.types import QueryResult
+
+__all__ = ["MAX_BOX_CELLS", "box_centres", "query_box", "query_points"]
+
+MAX_BOX_CELLS = 64_000_000
+_EPS = 1e-9
+
+
+@nb.njit(cache=True, parallel=True)
+def _points_kernel(pts, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2):
+    n = pts.shape[0]
+    n_c = prob.shape[1]
+    p_occ = np.zeros(n, dtype=np.float32)
+    label = np.zeros(n, dtype=np.uint8)
+    lprob = np.zeros(n, dtype=np.float32)
+    for i in nb.prange(n):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        cx = int(np.floor(x * inv_cell))
+        cy = int(np.floor(y * inv_cell))
+        cz = int(np.floor(z * inv_cell))
+        logp = 0.0
+        wsum = 0.0
+        sem = np.zeros(n_c)
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    s = find_slot(keys, cell_key(cx + dx, cy + dy, cz + dz))
+                    if s < 0:
+                        continue
+                    g = heads[s]
+                    while g >= 0:
+                        m = quad6(prec[g], x - mu[g, 0], y - mu[g, 1], z - mu[g, 2])
+                        if m < cutoff2:
+                            k = pi[g] * math.exp(-0.5 * m)
+                            logp += math.log1p(-k)
+                            wsum += k
+                            for c in range(n_c):
+                                sem[c] += k * prob[g, c]
+                        g = nxt[g]
+        p_occ[i] = -math.expm1(logp)
+        best = 0
+        for c in range(1, n_c):
+            if sem[c] > sem[best]:
+                best = c
+        if wsum > 0.0:
+            label[i] = best + 1
+            lprob[i] = sem[best] / (wsum + _EPS)
+    return p_occ, label, lprob
+
+
+def _states(p_occ: np.ndarray, label: np.ndarray, free: np.ndarray, tau_occ: float) -> tuple[np.ndarray, np.ndarray]:
+    occ = p_occ > tau_occ
+    state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
+    return state, np.where(occ, label, 0).astype(np.uint8)
+
+
+def _check_points(points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 1 and pts.shape[0] == 3:
+        pts = pts[None]
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"points: expected (N, 3), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise InputError("points: contain NaN or inf")
+    return np.ascontiguousarray(pts)
+
+
+def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.ndarray, cfg: CoreConfig) -> QueryResult:
+    """Occupancy, label and probabilities at (N, 3) points (map frame, metres)."""
+    pts = _check_points(points)
+    n = pts.shape[0]
+    if store.n == 0 or n == 0:
+        p_occ = np.zeros(n, np.float32)
+        label = np.zeros(n, np.uint8)
+        lprob = np.zeros(n, np.float32)
+    else:
+        prec = precisions(store.cov)
+        pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
+        _, nxt, keys, heads = store.hash_arrays
+        p_occ, label, lprob = _points_kernel(
+            pts, store.mu, prec, pi, store.prob, keys, heads, nxt, store.inv_cell, cfg.query_cutoff**2
+        )
+    is_free = free.is_free(pts, min_count=cfg.free_min_count) if free is not None else np.zeros(n, bool)
+    state, label = _states(p_occ, label, is_free, cfg.tau_occ)
+    return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
+
+
+@nb.njit(cache=True, parallel=True)
+def _splat_kernel(mu, cov, prec, pi, prob, bmin, res, nx, ny, nz, cutoff, n_slabs):
+    n_c = prob.shape[1]
+    ncell = nx * ny * nz
+    logp = np.zeros(ncell)
+    wsum = np.zeros(ncell, dtype=np.float32)
+    sem = np.zeros((ncell, n_c), dtype=np.float32)
+    cutoff2 = cutoff * cutoff
+    slab = (nx + n_slabs - 1) // n_slabs
+    for t in nb.prange(n_slabs):
+        i_lo = t * slab
+        i_hi = min(nx, i_lo + slab)
+        for g in range(mu.shape[0]):
+            ex = cutoff * math.sqrt(max(cov[g, 0], 0.0))
+            # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
+            a0 = max(int(np.ceil((mu[g, 0] - ex - bmin[0]) / res - 0.5)), i_lo)
+            a1 = min(int(np.floor((mu[g, 0] + ex - bmin[0]) / res - 0.5)), i_hi - 1)
+            if a0 > a1:
+                continue
+            ey = cutoff * math.sqrt(max(cov[g, 3], 0.0))
+            ez = cutoff * math.sqrt(max(cov[g, 5], 0.0))
+            b0 = max(int(np.ceil((mu[g, 1] - ey - bmin[1]) / res - 0.5)), 0)
+            b1 = min(int(np.floor((mu[g, 1] + ey - bmin[1]) / res - 0.5)), ny - 1)
+            c0 = max(int(np.ceil((mu[g, 2] - ez - bmin[2]) / res - 0.5)), 0)
+            c1 = min(int(np.floor((mu[g, 2] + ez - bmin[2]) / res - 0.5)), nz - 1)
+            if b0 > b1 or c0 > c1:
+                continue
+            for i in range(a0, a1 + 1):
+                dx = bmin[0] + (i + 0.5) * res - mu[g, 0]
+                for j in range(b0, b1 + 1):
+                    dy = bmin[1] + (j + 0.5) * res - mu[g, 1]
+                    for k in range(c0, c1 + 1):
+                        dz = bmin[2] + (k + 0.5) * res - mu[g, 2]
+                        m = quad6(prec[g], dx, dy, dz)
+                        if m < cutoff2:
+                            kap = pi[g] * math.exp(-0.5 * m)
+                            idx = (i * ny + j) * nz + k
+                            logp[idx] += math.log1p(-kap)
+                            wsum[idx] += kap
+                            for c in range(n_c):
+                                sem[idx, c] += kap * prob[g, c]
+    return logp, wsum, sem
+
+
+@nb.njit(cache=True, parallel=True)
+def _finish_box(logp, wsum, sem):
+    n = logp.shape[0]
+    n_c = sem.shape[1]
+    p_occ = np.empty(n, dtype=np.float32)
+    label = np.zeros(n, dtype=np.uint8)
+    lprob = np.zeros(n, dtype=np.float32)
+    for i in nb.prange(n):
+        p_occ[i] = -math.expm1(logp[i])
+        if wsum[i] > 0.0:
+            best = 0
+            for c in range(1, n_c):
+                if sem[i, c] > sem[i, best]:
+                    best = c
+            label[i] = best + 1
+            lprob[i] = sem[i, best] / (wsum[i] + _EPS)
+    return p_occ, label, lprob
+
+
+def box_centres(bbox_min: np.ndarray, shape: tuple[int, int, int], resolution: float) -> np.ndarray:
+    """(nx*ny*nz, 3) centres bmin + (idx + 0.5) * res in flat order (i*ny + j)*nz + k."""
+    nx, ny, nz = shape
+    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    idx = np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64)
+    return np.asarray(bbox_min, dtype=np.float64) + (idx + 0.5) * resolution
+
+
+def box_shape(bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> tuple[int, int, int]:
+    """Grid shape of a box query; InputError for an empty, inverted or oversized box."""
+    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(-1)
+    bmax = np.asarray(bbox_max, dtype=np.float64).reshape(-1)
+    if bmin.shape != (3,) or bmax.shape != (3,) or not (np.all(np.isfinite(bmin)) and np.all(np.isfinite(bmax))):
+        raise InputError("bbox_min / bbox_max: expected finite 3-vectors")
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise InputError(f"resolution: must be positive, got {resolution}")
+    if np.any(bmax <= bmin):
+        raise InputError(f"bbox_max {bmax.tolist()} must exceed bbox_min {bmin.tolist()} on every axis")
+    # A small tolerance so that e.g. 6.0 / 0.05 gives 120 cells, not 121.
+    shape = tuple(int(v) for v in np.maximum(np.ceil((bmax - bmin) / resolution - 1e-6), 1))
+    if int(np.prod(shape, dtype=np.int64)) > MAX_BOX_CELLS:
+        raise InputError(f"box query of {shape} cells exceeds the limit of {MAX_BOX_CELLS} cells")
+    return shape  # type: ignore[return-value]
+
+
+def query_box(
+    store: GaussianStore,
+    free: FreeSpaceCache | None,
+    bbox_min: np.ndarray,
+    bbox_max: np.ndarray,
+    resolution: float,
+    cfg: CoreConfig,
+) -> tuple[tuple[int, int, int], QueryResult]:
+    """Dense query on the grid of cells bbox_min + (i+0.5, j+0.5, k+0.5) res; flat index (i*ny + j)*nz + k."""
+    shape = box_shape(bbox_min, bbox_max, resolution)
+    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
+    nx, ny, nz = shape
+    ncell = nx * ny * nz
+    if store.n == 0:
+        p_occ = np.zeros(ncell, np.float32)
+        label = np.zeros(ncell, np.uint8)
+        lprob = np.zeros(ncell, np.float32)
+    else:
+        prec = precisions(store.cov)
+        pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
+        slabs = max(1, min(nx, 4 * nb.get_num_threads()))
+        logp, wsum, sem = _splat_kernel(
+            store.mu, store.cov, prec, pi, store.prob, bmin, float(resolution), nx, ny, nz,
+            float(cfg.query_cutoff), slabs,
+        )  # fmt: skip
+        p_occ, label, lprob = _finish_box(logp, wsum, sem)
+    if free is not None and len(free):
+        is_free = free.is_free(box_centres(bmin, shape, float(resolution)), min_count=cfg.free_min_count)
+    else:
+        is_free = np.zeros(ncell, bool)
+    state, label = _states(p_occ, label, is_free, cfg.tau_occ)
+    return shape, QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)

@@ -1,0 +1,109 @@
+"""Open-addressing hash tables of integer cell keys, in numba.
+
+A cell (ix, iy, iz) packs into one non-negative int64 (21 bits per axis, offset so negative indices fit:
+±1M cells, i.e. ±100 km at 0.1 m). Tables are plain arrays (``keys`` with -1 for empty slots, plus a value
+array chosen by the caller), so they live in the owning object, survive between frames and are saved as is.
+Capacity is a power of two and is grown by the caller (``grow_table``) before the load exceeds one half.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "EMPTY_KEY",
+    "cell_key",
+    "find_slot",
+    "grow_table",
+    "insert_slot",
+    "new_table",
+    "unpack_key",
+]
+
+EMPTY_KEY = -1
+_OFF = 1 << 20
+_MASK21 = (1 << 21) - 1
+
+
+@nb.njit(cache=True, inline="always")
+def cell_key(ix: int, iy: int, iz: int) -> int:
+    """Pack integer cell coordinates into one non-negative int64."""
+    return ((ix + _OFF) & _MASK21) << 42 | ((iy + _OFF) & _MASK21) << 21 | ((iz + _OFF) & _MASK21)
+
+
+@nb.njit(cache=True)
+def unpack_key(key: int) -> tuple[int, int, int]:
+    """Inverse of ``cell_key``."""
+    return ((key >> 42) & _MASK21) - _OFF, ((key >> 21) & _MASK21) - _OFF, (key & _MASK21) - _OFF
+
+
+@nb.njit(cache=True, inline="always")
+def _hash(key: int, mask: int) -> int:
+    # Fibonacci hashing of the 63-bit key (multiplication wraps in uint64), top bits folded down.
+    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
+    h ^= h >> np.uint64(29)
+    return np.int64(h & np.uint64(mask))
+
+
+@nb.njit(cache=True)
+def find_slot(keys: np.ndarray, key: int) -> int:
+    """Slot holding ``key``, or -1 when absent."""
+    mask = keys.shape[0] - 1
+    i = _hash(key, mask)
+    while True:
+        k = keys[i]
+        if k == key:
+            return i
+        if k == EMPTY_KEY:
+            return -1
+        i = (i + 1) & mask
+
+
+@nb.njit(cache=True)
+def insert_slot(keys: np.ndarray, key: int) -> tuple[int, bool]:
+    """Slot of ``key``, claiming an empty one if absent. Returns (slot, was_new). The table must not be full."""
+    mask = keys.shape[0] - 1
+    i = _hash(key, mask)
+    while True:
+        k = keys[i]
+        if k == key:
+            return i, False
+        if k == EMPTY_KEY:
+            keys[i] = key
+            return i, True
+        i = (i + 1) & mask
+
+
+@nb.njit(cache=True)
+def new_table(capacity: int) -> np.ndarray:
+    """An empty key array with at least ``capacity`` slots (rounded up to a power of two, >= 16)."""
+    cap = 16
+    while cap < capacity:
+        cap *= 2
+    return np.full(cap, EMPTY_KEY, dtype=np.int64)
+
+
+@nb.njit(cache=True)
+def _rehash(old_keys: np.ndarray, old_vals: np.ndarray, new_keys: np.ndarray, new_vals: np.ndarray) -> None:
+    for s in range(old_keys.shape[0]):
+        k = old_keys[s]
+        if k != EMPTY_KEY:
+            j, _ = insert_slot(new_keys, k)
+            new_vals[j] = old_vals[s]
+
+
+def grow_table(
+    keys: np.ndarray, vals: np.ndarray, used: int, extra: int, *, fill: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (keys, vals), re-hashed into a larger table if ``used + extra`` would pass half the capacity.
+
+    ``vals`` may have trailing dimensions (one row per slot); slots without a key hold ``fill``.
+    """
+    need = used + extra
+    if 2 * need <= keys.shape[0]:
+        return keys, vals
+    new_keys = new_table(4 * need)
+    new_vals = np.full((new_keys.shape[0], *vals.shape[1:]), fill, dtype=vals.dtype)
+    _rehash(keys, vals, new_keys, new_vals)
+    return new_keys, new_vals

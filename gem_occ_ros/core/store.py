@@ -1,0 +1,327 @@
+"""GaussianStore: memory Gaussians in structure-of-arrays form with their own persistent spatial hash.
+
+A store is self-contained: its arrays, its hash (cell -> linked list of Gaussians) and its cell size.
+The functions of ``fusion``, ``freespace``, ``maintenance`` and ``query`` take a store as an argument, so a
+hierarchical memory can keep one store per submap and call them per submap:
+
+    sub = store.subset(mask)          # a store of its own, hash rebuilt
+    fuse_evidence(sub, batch, cfg)    # fusion into that submap only
+    store.remove(mask); other.extend(sub)
+
+The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts and rebuilds it.
+Per Gaussian: mu (3 f32), cov upper triangle xx,xy,xz,yy,yz,zz (6 f32), log-odds (f32), class distribution
+(11 f32), accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
+last-seen stamp (f64), plus hash links (cell key i64, next i32).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numba as nb
+import numpy as np
+
+from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
+from gem_occ_ros.labels import NUM_CLASSES
+
+__all__ = ["FIELDS", "GaussianStore"]
+
+FIELDS: dict[str, tuple[tuple[int, ...], type]] = {
+    "mu": ((3,), np.float32),
+    "cov": ((6,), np.float32),
+    "logodds": ((), np.float32),
+    "prob": ((NUM_CLASSES,), np.float32),
+    "weight": ((), np.float32),
+    "count": ((), np.int32),
+    "free_count": ((), np.uint16),
+    "stamp": ((), np.float64),
+}
+"""Per-Gaussian arrays: name -> (trailing shape, dtype)."""
+
+
+@nb.njit(cache=True)
+def _link(mu, cell_of, nxt, keys, heads, start, stop, inv_cell):
+    for g in range(start, stop):
+        k = cell_key(
+            int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)), int(np.floor(mu[g, 2] * inv_cell))
+        )
+        s, _ = insert_slot(keys, k)
+        cell_of[g] = k
+        nxt[g] = heads[s]
+        heads[s] = g
+
+
+@nb.njit(cache=True)
+def _count_new_cells(mu, keys, start, stop, inv_cell):
+    # Upper bound on the cells the table must take (duplicates among the new ones are counted twice).
+    c = 0
+    for g in range(start, stop):
+        k = cell_key(
+            int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)), int(np.floor(mu[g, 2] * inv_cell))
+        )
+        if find_slot(keys, k) < 0:
+            c += 1
+    return c
+
+
+@nb.njit(cache=True)
+def _relink(mu, cell_of, nxt, keys, heads, moved, inv_cell):
+    # Sequential on purpose: list order, hence results, must not depend on thread timing.
+    n_moved = 0
+    for t in range(moved.shape[0]):
+        g = moved[t]
+        k = cell_key(
+            int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)), int(np.floor(mu[g, 2] * inv_cell))
+        )
+        old = cell_of[g]
+        if k == old:
+            continue
+        s_old = find_slot(keys, old)
+        prev = -1
+        cur = heads[s_old]
+        while cur != g:
+            prev = cur
+            cur = nxt[cur]
+        if prev < 0:
+            heads[s_old] = nxt[g]
+        else:
+            nxt[prev] = nxt[g]
+        s, _ = insert_slot(keys, k)
+        cell_of[g] = k
+        nxt[g] = heads[s]
+        heads[s] = g
+        n_moved += 1
+    return n_moved
+
+
+class GaussianStore:
+    """Memory Gaussians (SoA) and their spatial hash; a partition of a map can be a store of its own.
+
+    Args:
+        cell_size: Hash cell size (m).
+        capacity: Initial number of Gaussian slots.
+    """
+
+    def __init__(self, cell_size: float = 0.1, *, capacity: int = 1024) -> None:
+        if not cell_size > 0:
+            raise ValueError(f"cell_size must be positive, got {cell_size}")
+        self.cell_size = float(cell_size)
+        self.n = 0
+        cap = max(int(capacity), 16)
+        self._a: dict[str, np.ndarray] = {k: np.zeros((cap, *shape), dtype=dt) for k, (shape, dt) in FIELDS.items()}
+        self._cell_of = np.zeros(cap, dtype=np.int64)
+        self._next = np.full(cap, -1, dtype=np.int32)
+        self._keys = new_table(64)
+        self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)
+        self._cells_used = 0
+
+    # ------------------------------------------------------------------ array views
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def capacity(self) -> int:
+        return int(self._cell_of.shape[0])
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        # mu, cov, logodds, ... as views of the live part; writable in place (kernels update them).
+        a = self.__dict__.get("_a")
+        if a is not None and name in a:
+            return a[name][: self.n]
+        raise AttributeError(f"GaussianStore has no attribute {name!r}")
+
+    def raw(self, name: str) -> np.ndarray:
+        """The full-capacity array of ``name`` (for kernels that append)."""
+        return self._a[name]
+
+    @property
+    def hash_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cell_of, next, table keys, table heads) for the numba kernels."""
+        return self._cell_of, self._next, self._keys, self._heads
+
+    @property
+    def inv_cell(self) -> float:
+        return 1.0 / self.cell_size
+
+    # ------------------------------------------------------------------ growth and linking
+    def reserve(self, extra: int) -> None:
+        """Make room for ``extra`` more Gaussians without reallocating during a kernel."""
+        need = self.n + int(extra)
+        if need <= self.capacity:
+            return
+        cap = max(need, int(self.capacity * 1.5) + 16)
+        for k, arr in self._a.items():
+            new = np.zeros((cap, *arr.shape[1:]), dtype=arr.dtype)
+            new[: self.n] = arr[: self.n]
+            self._a[k] = new
+        cell_of = np.zeros(cap, dtype=np.int64)
+        cell_of[: self.n] = self._cell_of[: self.n]
+        nxt = np.full(cap, -1, dtype=np.int32)
+        nxt[: self.n] = self._next[: self.n]
+        self._cell_of, self._next = cell_of, nxt
+
+    def commit_appended(self, count: int) -> None:
+        """Link ``count`` Gaussians written after ``n`` (by a kernel, into ``raw`` arrays) and count them."""
+        start, stop = self.n, self.n + int(count)
+        if stop > self.capacity:
+            raise ValueError("commit_appended: reserve() first")
+        mu = self._a["mu"]
+        extra = int(_count_new_cells(mu, self._keys, start, stop, self.inv_cell))
+        self._keys, self._heads = grow_table(self._keys, self._heads, self._cells_used, extra, fill=-1)
+        _link(mu, self._cell_of, self._next, self._keys, self._heads, start, stop, self.inv_cell)
+        self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY)) if extra else self._cells_used
+        self.n = stop
+
+    def relink(self, indices: np.ndarray) -> int:
+        """Move Gaussians whose centre left their hash cell; returns how many moved."""
+        if indices.size == 0:
+            return 0
+        self._keys, self._heads = grow_table(self._keys, self._heads, self._cells_used, int(indices.size), fill=-1)
+        moved = int(
+            _relink(
+                self._a["mu"], self._cell_of, self._next, self._keys, self._heads,
+                indices.astype(np.int64), self.inv_cell,
+            )
+        )  # fmt: skip
+        if moved:
+            self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY))
+        return moved
+
+    def rebuild_hash(self) -> None:
+        """Rebuild the hash from the centres (after removals)."""
+        self._keys = new_table(4 * max(self.n, 16))
+        self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)
+        self._next[: self.n] = -1
+        _link(self._a["mu"], self._cell_of, self._next, self._keys, self._heads, 0, self.n, self.inv_cell)
+        self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY))
+
+    # ------------------------------------------------------------------ partitioning
+    def append(self, **fields: np.ndarray) -> np.ndarray:
+        """Append Gaussians given as arrays (missing fields default: w=1, n=1, p uniform). Returns indices."""
+        mu = np.asarray(fields["mu"], dtype=np.float32).reshape(-1, 3)
+        m = mu.shape[0]
+        self.reserve(m)
+        defaults = {"weight": 1.0, "count": 1, "prob": 1.0 / NUM_CLASSES}
+        for k in FIELDS:
+            dst = self._a[k][self.n : self.n + m]
+            if k in fields:
+                dst[...] = np.asarray(fields[k]).reshape(dst.shape)
+            else:
+                dst[...] = defaults.get(k, 0)
+        unknown = set(fields) - set(FIELDS)
+        if unknown:
+            raise KeyError(f"unknown Gaussian field(s): {sorted(unknown)}")
+        start = self.n
+        self.commit_appended(m)
+        return np.arange(start, start + m)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Copies of the live per-Gaussian arrays."""
+        return {k: v[: self.n].copy() for k, v in self._a.items()}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], *, cell_size: float) -> GaussianStore:
+        """A store holding the given per-Gaussian arrays (hash built here)."""
+        n = int(np.asarray(arrays["mu"]).shape[0])
+        store = cls(cell_size, capacity=n)
+        if n:
+            store.append(**{k: arrays[k] for k in FIELDS if k in arrays})
+        return store
+
+    def hash_state(self) -> dict[str, np.ndarray]:
+        """Copies of the hash (cell_of, next, keys, heads); with ``arrays`` they restore the store bit for bit."""
+        return {
+            "cell_of": self._cell_of[: self.n].copy(),
+            "next": self._next[: self.n].copy(),
+            "keys": self._keys.copy(),
+            "heads": self._heads.copy(),
+        }
+
+    @classmethod
+    def from_state(
+        cls, arrays: Mapping[str, np.ndarray], hash_state: Mapping[str, np.ndarray], *, cell_size: float
+    ) -> GaussianStore:
+        """Inverse of (``arrays``, ``hash_state``): same Gaussians and same neighbour-list order.
+
+        Raises ValueError when the hash does not fit the arrays.
+        """
+        n = int(np.asarray(arrays["mu"]).shape[0])
+        store = cls(cell_size, capacity=n)
+        for k in FIELDS:
+            store._a[k][:n] = arrays[k]
+        keys = np.asarray(hash_state["keys"], dtype=np.int64)
+        heads = np.asarray(hash_state["heads"], dtype=np.int32)
+        nxt = np.asarray(hash_state["next"], dtype=np.int32)
+        cell_of = np.asarray(hash_state["cell_of"], dtype=np.int64)
+        size = keys.shape[0]
+        if (
+            size < 16 or size & (size - 1) or heads.shape != keys.shape or nxt.shape != (n,)
+            or cell_of.shape != (n,) or np.any(heads >= n) or np.any(nxt >= n) or np.any(heads < -1) or np.any(nxt < -1)
+        ):  # fmt: skip
+            raise ValueError("hash state does not fit the Gaussian arrays")
+        store._keys, store._heads = keys.copy(), heads.copy()
+        store._next[:n], store._cell_of[:n] = nxt, cell_of
+        store._cells_used = int(np.count_nonzero(keys != EMPTY_KEY))
+        store.n = n
+        return store
+
+    def subset(self, mask: np.ndarray) -> GaussianStore:
+        """A new, independent store with the Gaussians where ``mask`` (bool (n,) or indices) selects."""
+        idx = self._indices(mask)
+        return GaussianStore.from_arrays({k: v[: self.n][idx] for k, v in self._a.items()}, cell_size=self.cell_size)
+
+    def extend(self, other: GaussianStore) -> None:
+        """Append all Gaussians of ``other`` (copied; ``other`` is unchanged)."""
+        if other.n:
+            self.append(**{k: v[: other.n] for k, v in other._a.items()})
+
+    def remove(self, mask: np.ndarray) -> int:
+        """Delete the selected Gaussians (order of the rest kept); returns how many were removed."""
+        idx = self._indices(mask)
+        if idx.size == 0:
+            return 0
+        keep = np.ones(self.n, dtype=bool)
+        keep[idx] = False
+        m = int(keep.sum())
+        for arr in self._a.values():
+            arr[:m] = arr[: self.n][keep]
+        self.n = m
+        self.rebuild_hash()
+        return int(idx.size)
+
+    def clear(self) -> None:
+        """Remove every Gaussian."""
+        self.n = 0
+        self.rebuild_hash()
+
+    def copy(self) -> GaussianStore:
+        """A deep copy."""
+        return self.subset(np.ones(self.n, dtype=bool))
+
+    def _indices(self, mask: np.ndarray) -> np.ndarray:
+        mask = np.asarray(mask)
+        if mask.dtype == bool:
+            if mask.shape != (self.n,):
+                raise ValueError(f"mask: expected shape ({self.n},), got {mask.shape}")
+            return np.flatnonzero(mask)
+        return np.unique(mask.astype(np.int64))
+
+    # ------------------------------------------------------------------ summaries
+    def bounds(self, *, sigmas: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+        """(min, max) corners of the centres, widened by ``sigmas`` standard deviations; None when empty."""
+        if self.n == 0:
+            return None
+        mu = self.mu.astype(np.float64)
+        if sigmas:
+            ext = sigmas * np.sqrt(np.maximum(self.cov[:, [0, 3, 5]].astype(np.float64), 0.0))
+            return (mu - ext).min(axis=0), (mu + ext).max(axis=0)
+        return mu.min(axis=0), mu.max(axis=0)
+
+    def bytes_per_gaussian(self) -> int:
+        """Payload plus hash-link bytes of one Gaussian."""
+        per = sum(int(np.prod(s, dtype=np.int64)) * np.dtype(dt).itemsize for s, dt in FIELDS.values())
+        return per + self._cell_of.itemsize + self._next.itemsize
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the live Gaussians and the hash table (capacity slack not counted)."""
+        return self.n * self.bytes_per_gaussian() + self._keys.nbytes + self._heads.nbytes
