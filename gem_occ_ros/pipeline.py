@@ -55,7 +55,9 @@ class RateLimitedLog:
             return
         n = self._suppressed.pop(key, 0)
         self._last[key] = now
-        self._emit(message + (f" ({n} more like this in the last {now - last:.0f} s)" if n and last else ""))
+        self._emit(
+            message + (f" ({n} more like this in the last {now - last:.0f} s)" if n and last is not None else "")
+        )
 
 
 @dataclass
@@ -120,10 +122,12 @@ def _make_mapper(config: MapperConfig) -> Any:
     return Mapper(config)
 
 
-def _load_mapper(path: Path, config: MapperConfig) -> Any:
-    from gem_occ_ros.core import mapper as core_mapper
+def _load_mapper(path: Path, current: Any) -> Any:
+    from gem_occ_ros.core.mapper import load_map
 
-    return core_mapper.load_map(path, config=config)
+    # Keep the running predictor (weights already loaded); the map brings its own core configuration.
+    predictor = getattr(current, "predictor", None)
+    return load_map(path, predictor=predictor) if predictor is not None else load_map(path)
 
 
 class MappingPipeline:
@@ -482,7 +486,12 @@ class MappingPipeline:
         with self.map_lock:
             m = self._mapper
             fn = getattr(m, "bounds", None)
-            b = fn() if callable(fn) else None
+            if callable(fn):
+                b = fn()
+            else:
+                # The flat core has no bounds(): the extent of the Gaussian centres.
+                mu = getattr(getattr(m, "store", None), "mu", None)
+                b = (mu.min(axis=0), mu.max(axis=0)) if mu is not None and len(mu) else None
         if b is None:
             return None
         lo, hi = (np.asarray(v, dtype=np.float64).reshape(3) for v in b)
@@ -563,6 +572,14 @@ class MappingPipeline:
             )
         ]
 
+    def submap_graph(self) -> tuple[list[Any], list[Any]]:
+        """(submaps, edges) of the building graph; edges come from the hierarchy when it has them."""
+        submaps = self.submaps()
+        with self.map_lock:
+            fn = getattr(self._mapper, "submap_edges", None)
+            edges = list(fn()) if callable(fn) else []
+        return submaps, edges
+
     def save(self, path: str | Path) -> None:
         """Save the map (consistent: no integrate runs while writing)."""
         with self.map_lock:
@@ -570,7 +587,7 @@ class MappingPipeline:
 
     def load(self, path: str | Path) -> None:
         """Replace the map by the one in ``path``; on any error the current map is kept."""
-        new = _load_mapper(Path(path), self.config)  # outside the lock: a bad file never touches the map
+        new = _load_mapper(Path(path), self._mapper)  # outside the lock: a bad file never touches the map
         with self.map_lock:
             self._mapper = new
             self._map_version += 1

@@ -1,0 +1,250 @@
+"""``gem_occ_node``: the GEM-Occ online semantic occupancy mapper as a ROS 2 node.
+
+Run: ``gem_occ_node --ros-args --params-file config/gem_occ.yaml``. Topic, service and parameter names
+are those of CONTRACT.md. Subscription callbacks only hand messages to the :class:`MappingPipeline`
+(synchronize + enqueue); one worker thread integrates; a MultiThreadedExecutor keeps services and
+timers answering while a frame integrates (the map is behind the pipeline's lock).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
+
+import msg_adapters as ma
+from gem_occ_interfaces.msg import SubmapGraph
+from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
+from gem_occ_ros.config import NODE_NAME, MapperConfig
+from gem_occ_ros.errors import ConfigError, GemOccError
+from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
+from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
+from gem_occ_ros.ros.params import declare_config
+from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
+from gem_occ_ros.ros.services import MapServices, resolve_map_path
+
+__all__ = ["GemOccNode", "main"]
+
+_POLL_PERIOD = 0.05  # s: wall-clock timeouts of the synchronizer when streams stop
+
+
+class GemOccNode(Node):
+    """The mapper node: parameters, inputs, worker, outputs, services.
+
+    Args:
+        mapper: Optional Mapper to use instead of a new one (tests, embedding).
+        **node_kwargs: Passed to ``rclpy.node.Node`` (``context``, ``cli_args``, ``parameter_overrides`` ...).
+
+    Raises:
+        ConfigError: a parameter is missing, of the wrong type or out of range (named in the message).
+    """
+
+    def __init__(self, *, mapper: Any = None, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            self.config: MapperConfig = declare_config(self)
+        except ConfigError:
+            self.destroy_node()  # no half-configured node left in the graph
+            raise
+        cfg, nc = self.config, self.config.node
+        self.map_dir = Path(cfg.map_dir).expanduser().resolve()
+        self.pipeline = MappingPipeline(cfg, mapper=mapper, on_warning=self.get_logger().warning)
+        self.services = MapServices(
+            self.pipeline, map_dir=self.map_dir, max_query_cells=nc.max_query_cells, logger=self.get_logger()
+        )
+        self._diag = DiagnosticsReporter(NODE_NAME)
+        self._published_version = -1
+        self._published_pose: np.ndarray | None = None
+        self._saved_version = 0
+
+        # Callback groups: inputs (cheap, sequential), services, and outputs can run at the same time.
+        self._inputs = MutuallyExclusiveCallbackGroup()
+        self._srv_group = MutuallyExclusiveCallbackGroup()
+        self._out_group = MutuallyExclusiveCallbackGroup()
+
+        qos = input_qos(nc)
+        for cam in cfg.cameras:
+            self._subscribe(Image, f"{cam}/image", qos, cam, self.pipeline.on_image)
+            self._subscribe(CameraInfo, f"{cam}/camera_info", qos, cam, self.pipeline.on_camera_info)
+            self._subscribe(Image, f"{cam}/depth", qos, cam, self.pipeline.on_depth)
+            self._subscribe(Image, f"{cam}/semantic", qos, cam, self.pipeline.on_semantic)
+            if cfg.pose_source == "topic":
+                self._subscribe(PoseStamped, f"{cam}/pose", qos, cam, self.pipeline.on_pose)
+        if cfg.pose_source == "tf":
+            self.create_subscription(
+                TFMessage, "/tf", self._guard(lambda m: self.pipeline.on_tf(m, static=False)), tf_qos(),
+                callback_group=self._inputs,
+            )  # fmt: skip
+            self.create_subscription(
+                TFMessage, "/tf_static", self._guard(lambda m: self.pipeline.on_tf(m, static=True)),
+                tf_static_qos(), callback_group=self._inputs,
+            )  # fmt: skip
+        self.create_timer(_POLL_PERIOD, self._guard(lambda: self.pipeline.poll()), callback_group=self._inputs)
+
+        out_qos = map_output_qos()
+        self.cloud_pub = self.create_publisher(PointCloud2, "gem_occ/occupied_voxels", out_qos)
+        self.graph_pub = self.create_publisher(SubmapGraph, "gem_occ/submap_graph", out_qos)
+        self.markers_pub = self.create_publisher(MarkerArray, "gem_occ/submap_graph_markers", out_qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        if cfg.publish_rate > 0:
+            self.create_timer(1.0 / cfg.publish_rate, self._guard(self.publish_map), callback_group=self._out_group)
+        self.create_timer(nc.diagnostics_period, self._guard(self.publish_diagnostics), callback_group=self._out_group)
+        if nc.autosave_period > 0:
+            self.create_timer(nc.autosave_period, self._guard(self._autosave_tick), callback_group=self._out_group)
+
+        s = self.services
+        self.create_service(QueryOccupancy, "gem_occ/query_occupancy", s.query, callback_group=self._srv_group)
+        self.create_service(SaveMap, "gem_occ/save_map", s.save, callback_group=self._srv_group)
+        self.create_service(LoadMap, "gem_occ/load_map", s.load, callback_group=self._srv_group)
+        self.create_service(Trigger, "gem_occ/reset", s.reset, callback_group=self._srv_group)
+
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="gem_occ_worker", daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"ready: cameras {cfg.cameras}, pose from {cfg.pose_source}, map frame {cfg.map_frame!r}, "
+            f"map_dir {self.map_dir}, queue {nc.queue_size} ({nc.queue_policy}), inputs {nc.input_reliability}"
+        )
+
+    # ---------------------------------------------------------------- plumbing
+    def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:
+        """Wrap a callback so that a bad message or a bug is logged (rate-limited), not fatal to the executor."""
+
+        def wrapped(*args: Any) -> None:
+            try:
+                fn(*args)
+            except GemOccError as exc:
+                self.get_logger().warning(f"{exc}", throttle_duration_sec=5.0)
+            except Exception as exc:
+                self.get_logger().error(f"{type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
+
+        return wrapped
+
+    def _subscribe(self, msg_type: type, topic: str, qos, cam: str, handler: Callable[[str, Any], None]) -> None:
+        self.create_subscription(
+            msg_type, topic, self._guard(lambda msg: handler(cam, msg)), qos, callback_group=self._inputs
+        )
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.pipeline.process_next(timeout=0.1)
+            except Exception as exc:  # the pipeline counts frame errors; this is a last resort
+                self.get_logger().error(f"worker: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
+
+    def _stamp(self):
+        ns = self.pipeline.last_stamp_ns
+        return ma.ns_to_stamp(ns) if ns else self.get_clock().now().to_msg()
+
+    # ----------------------------------------------------------------- outputs
+    def publish_map(self, *, force: bool = False) -> None:
+        """Publish occupied voxels, the submap graph and its markers when the map or the camera changed."""
+        version, pose = self.pipeline.map_version, self.pipeline.last_pose
+        moved = pose is not None and (
+            self._published_pose is None or np.linalg.norm(pose[:3, 3] - self._published_pose[:3, 3]) > 0.25
+        )
+        if not force and version == self._published_version and not moved:
+            return
+        self._published_version = version
+        self._published_pose = None if pose is None else pose.copy()
+        cfg, stamp = self.config, self._stamp()
+        xyz, labels, p_occ = self.pipeline.occupied_voxels()
+        self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
+        submaps, edges = self.pipeline.submap_graph()
+        graph = submap_graph_msg(submaps, edges, frame_id=cfg.map_frame, stamp=stamp)
+        self.graph_pub.publish(graph)
+        self.markers_pub.publish(graph_markers(graph))
+
+    def publish_diagnostics(self) -> None:
+        """Publish /diagnostics from the pipeline counters."""
+        lat = list(self.services.query_latencies)
+        extra = {
+            "query_ms_last": 1e3 * lat[-1] if lat else 0.0,
+            "query_ms_max": 1e3 * max(lat) if lat else 0.0,
+            "queries": len(lat),
+        }
+        stats = self.pipeline.stats()
+        msg = self._diag.build(stats, time.monotonic(), stamp=self.get_clock().now().to_msg(), extra=extra)
+        self.diag_pub.publish(msg)
+
+    def _autosave_tick(self) -> None:
+        if self.pipeline.map_version != self._saved_version:
+            self.autosave()
+
+    def autosave(self) -> bool:
+        """Save to ``node.autosave_path`` under map_dir; returns True on success."""
+        version = self.pipeline.map_version
+        try:
+            full = resolve_map_path(self.map_dir, self.config.node.autosave_path)
+            self.services.save_to(full)
+        except Exception as exc:
+            self.get_logger().error(f"autosave failed: {exc}")
+            return False
+        self._saved_version = version
+        self.get_logger().info(f"autosaved the map to {full}")
+        return True
+
+    # ---------------------------------------------------------------- shutdown
+    def shutdown(self) -> None:
+        """Stop the worker (the frame in flight finishes), drop queued frames (counted), autosave if configured."""
+        self._stop.set()
+        self.pipeline.wake()
+        self._worker.join(timeout=30.0)
+        if self._worker.is_alive():
+            self.get_logger().warning("the frame in flight did not finish within 30 s; not waiting for it")
+        n = self.pipeline.discard_queued("shutdown")
+        st = self.pipeline.stats()
+        self.get_logger().info(
+            f"shutting down: {st.integrated} frames integrated, {st.dropped} dropped "
+            f"({n} still queued), {st.num_gaussians} Gaussians"
+        )
+        if self.config.node.autosave_on_shutdown:
+            self.autosave()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``gem_occ_node``: spin until SIGINT / SIGTERM, then shut down cleanly."""
+    # rclpy's default signal handlers cover SIGINT and SIGTERM alike: both end the spin below.
+    rclpy.init(args=args)
+    try:
+        node = GemOccNode()
+    except ConfigError as exc:
+        print(f"gem_occ_node: configuration error: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    except GemOccError as exc:
+        print(f"gem_occ_node: error: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        executor.shutdown(timeout_sec=5.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,165 @@
+"""Service handlers of ``gem_occ_node``: query_occupancy, save_map, load_map, reset.
+
+Each handler fills the response and never raises: a refused request answers ``success=False`` with a
+message saying why (size limit, bad resolution, frame without a transform, path outside ``map_dir``).
+"""
+
+from __future__ import annotations
+
+import array
+import time
+from pathlib import Path
+
+import numpy as np
+
+import msg_adapters as ma
+from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
+from gem_occ_ros.errors import GemOccError, InputError
+from gem_occ_ros.pipeline import MappingPipeline
+
+__all__ = ["MapServices", "resolve_map_path"]
+
+
+def resolve_map_path(map_dir: Path, path: str) -> Path:
+    """``path`` resolved under ``map_dir`` (relative paths) and checked to stay inside it.
+
+    Raises:
+        InputError: empty path, or one that resolves outside ``map_dir`` (``..``, absolute elsewhere, symlinks).
+    """
+    if not path or not path.strip():
+        raise InputError("path: must not be empty")
+    root = map_dir.resolve()
+    p = Path(path).expanduser()
+    full = (p if p.is_absolute() else root / p).resolve()
+    if full != root and root not in full.parents:
+        raise InputError(f"path: {path!r} resolves to {full}, outside map_dir {root}")
+    if full == root:
+        raise InputError(f"path: {path!r} is map_dir itself, not a file")
+    return full
+
+
+def _describe(exc: BaseException) -> str:
+    return str(exc) if isinstance(exc, (GemOccError, OSError)) else f"{type(exc).__name__}: {exc}"
+
+
+def _u8(values: np.ndarray) -> array.array:
+    out = array.array("B")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.uint8).tobytes())
+    return out
+
+
+def _f32(values: np.ndarray) -> array.array:
+    out = array.array("f")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())
+    return out
+
+
+class MapServices:
+    """The map services over one pipeline.
+
+    Args:
+        pipeline: The node's pipeline.
+        map_dir: Folder of save_map / load_map.
+        max_query_cells: Largest number of points or box cells one query may ask for.
+        logger: rclpy logger (info / warning).
+    """
+
+    def __init__(self, pipeline: MappingPipeline, *, map_dir: Path, max_query_cells: int, logger) -> None:
+        self.pipeline = pipeline
+        self.map_dir = map_dir
+        self.max_query_cells = max_query_cells
+        self.log = logger
+        self.query_latencies: list[float] = []
+
+    # ------------------------------------------------------------------ query
+    def query(self, req: QueryOccupancy.Request, res: QueryOccupancy.Response) -> QueryOccupancy.Response:
+        """Points (or, when none, the box) in ``req.header.frame_id``; refused beyond ``max_query_cells``."""
+        t0 = time.perf_counter()
+        try:
+            self._query(req, res)
+            res.success = True
+        except GemOccError as exc:
+            res.success, res.message = False, str(exc)
+            res.state, res.label, res.p_occ, res.label_prob = _u8([]), _u8([]), _f32([]), _f32([])
+        finally:
+            self.query_latencies.append(time.perf_counter() - t0)
+            del self.query_latencies[:-200]
+        return res
+
+    def _query(self, req: QueryOccupancy.Request, res: QueryOccupancy.Response) -> None:
+        frame = str(req.header.frame_id)
+        stamp = ma.stamp_to_ns(req.header.stamp)
+        n = len(req.points)
+        if n:
+            if n > self.max_query_cells:
+                raise InputError(f"{n} points exceed the limit of {self.max_query_cells} (node.max_query_cells)")
+            pts = np.array([(p.x, p.y, p.z) for p in req.points], dtype=np.float64)
+            if not np.all(np.isfinite(pts)):
+                raise InputError("points: contain NaN or inf")
+            r = self.pipeline.query(pts, frame_id=frame, stamp_ns=stamp)
+            res.grid_shape = np.zeros(3, dtype=np.uint32)
+            res.message = f"{n} points"
+        else:
+            lo = np.array([req.bbox_min.x, req.bbox_min.y, req.bbox_min.z])
+            hi = np.array([req.bbox_max.x, req.bbox_max.y, req.bbox_max.z])
+            resolution = float(req.resolution)
+            if not (np.isfinite(resolution) and resolution > 0):
+                raise InputError(f"resolution: must be > 0 for a box query, got {resolution}")
+            cells = self.pipeline.box_cells(lo, hi, resolution)  # checked before anything is allocated
+            if cells > self.max_query_cells:
+                raise InputError(
+                    f"box of {cells} cells at {resolution} m exceeds the limit of {self.max_query_cells} "
+                    "(node.max_query_cells): use a coarser resolution or a smaller box"
+                )
+            shape, r = self.pipeline.query_box(lo, hi, resolution, frame_id=frame, stamp_ns=stamp)
+            res.grid_shape = np.asarray(shape, dtype=np.uint32)
+            res.message = f"box {shape[0]}x{shape[1]}x{shape[2]} at {resolution:g} m"
+        res.state, res.label = _u8(r.state), _u8(r.label)
+        res.p_occ, res.label_prob = _f32(r.p_occ), _f32(r.label_prob)
+
+    # -------------------------------------------------------------- save/load
+    def save_to(self, full: Path) -> None:
+        """Save to ``full`` (the core writes atomically: never a half-written file under the final name)."""
+        full.parent.mkdir(parents=True, exist_ok=True)
+        self.pipeline.save(full)
+
+    def save(self, req: SaveMap.Request, res: SaveMap.Response) -> SaveMap.Response:
+        """save_map: ``req.path`` under map_dir."""
+        try:
+            full = resolve_map_path(self.map_dir, req.path)
+            self.save_to(full)
+        except Exception as exc:  # a service answers; it never takes the node down
+            res.success, res.message = False, f"save_map failed: {_describe(exc)}"
+            self.log.warning(res.message)
+            return res
+        st = self.pipeline.stats()
+        res.success, res.message = True, f"saved {st.num_gaussians} Gaussians to {full}"
+        self.log.info(res.message)
+        return res
+
+    def load(self, req: LoadMap.Request, res: LoadMap.Response) -> LoadMap.Response:
+        """load_map: ``req.path`` under map_dir; a bad file keeps the current map."""
+        try:
+            full = resolve_map_path(self.map_dir, req.path)
+            if not full.is_file():
+                raise InputError(f"path: {full} does not exist")
+            self.pipeline.load(full)
+        except Exception as exc:  # whatever a bad file raises, the current map stays
+            res.success, res.message = False, f"load_map failed, the current map is kept: {_describe(exc)}"
+            self.log.warning(res.message)
+            return res
+        st = self.pipeline.stats()
+        res.success, res.message = True, f"loaded {st.num_gaussians} Gaussians from {full}"
+        self.log.info(res.message)
+        return res
+
+    def reset(self, req, res):
+        """reset (std_srvs/Trigger): empty the map."""
+        try:
+            self.pipeline.reset()
+        except GemOccError as exc:
+            res.success, res.message = False, f"reset failed: {exc}"
+            return res
+        res.success, res.message = True, "map cleared"
+        self.log.info("reset: map cleared")
+        return res

@@ -1,0 +1,283 @@
+"""MappingPipeline: messages in (rclpy and rosbags flavours), synchronized observations to the mapper, drops counted."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.pipeline import MappingPipeline, RateLimitedLog
+from gem_occ_ros.ros.feed import BoxRoom, frame_messages
+from gem_occ_ros.types import ObservationGroup, QueryResult
+
+pytest.importorskip("sensor_msgs.msg")  # the messages are built as rclpy messages (no DDS involved)
+
+ROOM = BoxRoom(width=64, height=48)
+
+
+class FakeMapper:
+    """Records what it integrates; optionally slow, to test locking."""
+
+    def __init__(self, delay: float = 0.0) -> None:
+        self.items: list = []
+        self.delay = delay
+        self.half = False
+        self.num_gaussians = 0
+
+    def integrate(self, obs) -> None:
+        self.half = True  # a reader holding the map lock must never see this
+        time.sleep(self.delay)
+        self.items.append(obs)
+        self.num_gaussians += 10
+        self.half = False
+
+    def query(self, points):
+        assert not self.half, "query saw a half-integrated map"
+        n = len(points)
+        return QueryResult(
+            np.zeros(n, np.uint8), np.zeros(n, np.uint8), np.zeros(n, np.float32), np.zeros(n, np.float32)
+        )
+
+    def memory_bytes(self) -> int:
+        return 1000 * self.num_gaussians
+
+    def reset(self) -> None:
+        self.items.clear()
+        self.num_gaussians = 0
+
+
+def config(**node) -> MapperConfig:
+    cfg = MapperConfig()
+    for k, v in node.items():
+        setattr(cfg.node, k, v)
+    return cfg
+
+
+def feed(p: MappingPipeline, obs, *, camera: str = "camera", skip=(), **kw) -> None:
+    msgs = frame_messages(obs, **kw)
+    for stream in ("camera_info", "pose", "depth", "semantic", "image"):
+        if stream in msgs and stream not in skip:
+            p.on_stream(camera, stream, msgs[stream])
+
+
+def frames(n: int):
+    return [ROOM.observation(i, n) for i in range(n)]
+
+
+def test_topic_mode_frames_reach_the_mapper_with_their_data():
+    fake = FakeMapper()
+    p = MappingPipeline(config(), mapper=fake, realtime=False)
+    seq = frames(3)
+    for o in seq:
+        feed(p, o)
+    assert p.drain() >= 0
+    assert [o.stamp for o in fake.items] == pytest.approx([o.stamp for o in seq], abs=1e-9)
+    got, want = fake.items[1], seq[1]
+    np.testing.assert_array_equal(got.rgb, want.rgb)
+    np.testing.assert_allclose(got.depth, want.depth)
+    np.testing.assert_array_equal(got.semantic, want.semantic)
+    np.testing.assert_allclose(got.K, want.K)
+    np.testing.assert_allclose(got.T_world_cam, want.T_world_cam, atol=1e-9)
+    st = p.stats()
+    assert st.integrated == 3 and st.dropped == 0 and st.received["camera/image"] == 3
+    assert st.num_gaussians == 30 and st.memory_mb == pytest.approx(0.03)
+
+
+def test_depth_16uc1_and_missing_semantic():
+    fake = FakeMapper()
+    p = MappingPipeline(config(stream_idle_timeout=0.0), mapper=fake, realtime=False)
+    o = ROOM.observation(0, 4)
+    feed(p, o, depth_encoding="16UC1", semantic=False)
+    p.drain()
+    (got,) = fake.items
+    assert got.semantic is None
+    np.testing.assert_allclose(got.depth, np.round(o.depth * 1000) / 1000, atol=1e-6)
+
+
+def test_rosbags_messages_work_like_rclpy_ones():
+    typestore = pytest.importorskip("rosbags.typesys").get_typestore(
+        pytest.importorskip("rosbags.typesys").Stores.ROS2_JAZZY
+    )
+    fake = FakeMapper()
+    p = MappingPipeline(config(), mapper=fake, realtime=False)
+    seq = frames(2)
+    for o in seq:
+        feed(p, o, msg_type=typestore)
+    p.drain()
+    assert len(fake.items) == 2
+    np.testing.assert_array_equal(fake.items[0].rgb, seq[0].rgb)
+
+
+def test_pose_in_another_frame_is_dropped_and_counted():
+    warnings: list[str] = []
+    p = MappingPipeline(config(), mapper=FakeMapper(), realtime=False, on_warning=warnings.append)
+    feed(p, ROOM.observation(0, 2), map_frame="odom")
+    p.drain()
+    assert p.stats().drops == {"bad_message": 1}
+    assert "expected the map frame 'map'" in warnings[0]
+
+
+def tf_chain(p: MappingPipeline, seq, *, static: bool = True):
+    """map -> odom static (identity), odom -> camera_optical at each frame's stamp."""
+    from gem_occ_ros.ros.feed import tf_message
+
+    if static:
+        p.on_tf(tf_message([("map", "odom", 0.0, np.eye(4))]), static=True)
+    for o in seq:
+        p.on_tf(tf_message([("odom", "camera_optical", o.stamp, o.T_world_cam)]))
+
+
+def test_tf_mode_poses_from_a_chain_interpolated():
+    cfg = config()
+    cfg.pose_source = "tf"
+    fake = FakeMapper()
+    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    seq = frames(4)
+    # TF only at frames 0 and 2 (and 3): frame 1's pose is interpolated between them.
+    tf_chain(p, [seq[0], seq[2], seq[3]])
+    for o in seq:
+        feed(p, o, skip=("pose",))
+    p.drain()
+    assert len(fake.items) == 4
+    np.testing.assert_allclose(fake.items[2].T_world_cam, seq[2].T_world_cam, atol=1e-9)
+    T1 = fake.items[1].T_world_cam
+    mid = 0.5 * (seq[0].T_world_cam[:3, 3] + seq[2].T_world_cam[:3, 3])
+    np.testing.assert_allclose(T1[:3, 3], mid, atol=1e-9)
+
+
+def test_tf_arriving_after_the_image_is_waited_for():
+    cfg = config()
+    cfg.pose_source = "tf"
+    fake = FakeMapper()
+    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    seq = frames(2)
+    for o in seq:
+        feed(p, o, skip=("pose",))
+    assert fake.items == []  # late TF: the frames wait, nothing is dropped
+    tf_chain(p, seq)
+    p.drain()
+    assert len(fake.items) == 2 and p.stats().dropped == 0
+
+
+def test_missing_tf_is_dropped_with_one_rate_limited_warning():
+    cfg = config(sync_timeout=0.1)
+    cfg.pose_source = "tf"
+    warnings: list[str] = []
+    p = MappingPipeline(cfg, mapper=FakeMapper(), realtime=False, on_warning=warnings.append)
+    for o in frames(6):
+        feed(p, o, skip=("pose",))
+    p.drain()
+    st = p.stats()
+    assert st.drops == {"no_tf": 6} and st.integrated == 0
+    assert len(warnings) == 1 and "'camera_optical' is unknown" in warnings[0]
+
+
+def test_realtime_drop_oldest_and_keep_latest():
+    seq = frames(5)
+    fake = FakeMapper()
+    p = MappingPipeline(config(queue_size=2), mapper=fake)
+    for o in seq:
+        feed(p, o)
+    st = p.stats()
+    assert st.drops == {"queue_full": 3} and st.queue_length == 2
+    p.drain()
+    assert [o.stamp for o in fake.items] == pytest.approx([seq[3].stamp, seq[4].stamp], abs=1e-9)
+
+    fake = FakeMapper()
+    p = MappingPipeline(config(queue_policy="keep_latest"), mapper=fake)
+    for o in seq:
+        feed(p, o)
+    assert p.stats().drops == {"superseded": 4}
+    p.drain()
+    assert [o.stamp for o in fake.items] == pytest.approx([seq[4].stamp], abs=1e-9)
+
+
+def test_offline_back_pressure_never_drops():
+    fake = FakeMapper()
+    p = MappingPipeline(config(queue_size=1), mapper=fake, realtime=False)
+    for o in frames(5):
+        feed(p, o)
+    p.drain()
+    assert len(fake.items) == 5 and p.stats().dropped == 0
+
+
+def test_multi_camera_group():
+    cfg = config()
+    cfg.cameras = ["front", "back"]
+    fake = FakeMapper()
+    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    seq = frames(2)
+    for o in seq:
+        feed(p, o, camera="front")
+        feed(p, o, camera="back")
+    p.drain()
+    assert len(fake.items) == 2
+    assert isinstance(fake.items[0], ObservationGroup)
+    assert [o.camera for o in fake.items[0]] == ["front", "back"]
+
+
+def test_queries_wait_for_the_frame_in_flight():
+    fake = FakeMapper(delay=0.2)
+    p = MappingPipeline(config(), mapper=fake)
+    feed(p, ROOM.observation(0, 1))
+    worker = threading.Thread(target=p.process_next)
+    worker.start()
+    time.sleep(0.05)  # the worker is inside integrate now
+    p.query(np.zeros((3, 3)))  # FakeMapper asserts it never sees the half state
+    worker.join()
+    assert len(fake.items) == 1
+
+
+def test_rate_limited_log():
+    out: list[str] = []
+    t = [0.0]
+    log = RateLimitedLog(out.append, period=5.0, clock=lambda: t[0])
+    for _ in range(3):
+        log("k", "msg")
+    t[0] = 6.0
+    log("k", "msg")
+    log("other", "x")
+    assert out == ["msg", "msg (2 more like this in the last 6 s)", "x"]
+
+
+def test_reset_discards_queued_frames():
+    fake = FakeMapper()
+    p = MappingPipeline(config(), mapper=fake)
+    feed(p, ROOM.observation(0, 1))
+    p.reset()
+    assert p.stats().drops == {"reset": 1} and p.stats().queue_length == 0
+
+
+def test_real_mapper_replay_is_deterministic_and_matches_ground_truth():
+    pytest.importorskip("numba")
+    room = BoxRoom(width=160, height=120)
+    seq = [room.observation(i, 8) for i in range(8)]
+
+    def run():
+        p = MappingPipeline(MapperConfig(), realtime=False)
+        for o in seq:
+            feed(p, o)
+        p.drain()
+        return p
+
+    a, b = run(), run()
+    assert a.stats().integrated == 8
+    assert a.stats().num_gaussians == b.stats().num_gaussians > 0
+    # Surface points seen by frame 2 are occupied with the right label; points half-way there are free.
+    T, depth, labels = seq[2].T_world_cam, seq[2].depth, seq[2].semantic
+    v, u = np.mgrid[4:120:12, 4:160:12]
+    z = depth[v, u]
+    K = room.K
+    pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+    surf = pc @ T[:3, :3].T + T[:3, 3]
+    r = a.query(surf)
+    assert (r.state == 2).mean() > 0.9
+    assert (r.label[r.state == 2] == labels[v, u].ravel()[r.state == 2]).mean() > 0.9
+    free = a.query(T[:3, 3] + 0.5 * (surf - T[:3, 3]))
+    assert (free.state == 1).mean() > 0.9
+    rb = b.query(surf)
+    np.testing.assert_array_equal(r.state, rb.state)
+    np.testing.assert_array_equal(r.p_occ, rb.p_occ)
