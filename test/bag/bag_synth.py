@@ -34,7 +34,7 @@ def _yaw(a: float) -> np.ndarray:
     return T
 
 
-def make_pano(n: int, *, cameras: int = 3) -> Iterator[ObservationGroup]:
+def make_pano(n: int, *, cameras: int = 3, prefix: str = "pano/cam") -> Iterator[ObservationGroup]:
     """``n`` pano groups of ``cameras`` rigidly mounted sub-cameras (yawed by 2*pi/cameras)."""
     for i, o in enumerate(make_frames(n)):
         base = np.asarray(o.T_world_cam)
@@ -46,7 +46,7 @@ def make_pano(n: int, *, cameras: int = 3) -> Iterator[ObservationGroup]:
                     K=o.K,
                     T_world_cam=base @ _yaw(2 * np.pi * c / cameras + 0.0 * i),
                     depth=o.depth,
-                    camera=f"pano/cam{c}",
+                    camera=f"{prefix}{c}",
                 )
                 for c in range(cameras)
             ]
