@@ -339,6 +339,33 @@ class MappingPipeline:
         self._ready.notify()
 
     # ------------------------------------------------------------- processing
+    def warm_up(self) -> float:
+        """Run the kernels once on a small synthetic frame in a throw-away Mapper; returns the seconds taken.
+
+        The first integrate of a process compiles (or loads) the numba kernels and builds the predictor; doing
+        it before the first real frame keeps the first frames from being dropped while the worker is stuck.
+        """
+        t0 = time.perf_counter()
+        h, w = 24, 32
+        K = np.array([[30.0, 0, w / 2], [0, 30.0, h / 2], [0, 0, 1]])
+        obs = Observation(
+            stamp=0.0,
+            rgb=np.full((h, w, 3), 128, np.uint8),
+            K=K,
+            T_world_cam=np.eye(4),
+            depth=np.full((h, w), 2.0, np.float32),
+            semantic=np.full((h, w), 3, np.uint8),
+        )
+        try:
+            scratch = type(self._mapper)(self.config, predictor=getattr(self._mapper, "predictor", None))
+            scratch.integrate(obs)
+            scratch.integrate(obs)  # the second frame takes the matching path
+            scratch.query(np.zeros((4, 3)))
+            scratch.query_box(np.zeros(3), np.ones(3), 0.25)
+        except Exception as exc:  # only an optimisation: a mapper that cannot warm up still runs
+            _log.debug("warm-up skipped: %s", exc)
+        return time.perf_counter() - t0
+
     def process_next(self, timeout: float | None = 0.0) -> bool:
         """Integrate the oldest queued frame; returns False when none came within ``timeout`` seconds.
 

@@ -8,6 +8,7 @@ timers answering while a frame integrates (the map is behind the pipeline's lock
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -22,6 +23,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -65,7 +67,7 @@ class GemOccNode(Node):
         cfg, nc = self.config, self.config.node
         self.map_dir = Path(cfg.map_dir).expanduser().resolve()
         self.pipeline = MappingPipeline(cfg, mapper=mapper, on_warning=self.get_logger().warning)
-        self.services = MapServices(
+        self.map_services = MapServices(
             self.pipeline, map_dir=self.map_dir, max_query_cells=nc.max_query_cells, logger=self.get_logger()
         )
         self._diag = DiagnosticsReporter(NODE_NAME)
@@ -108,18 +110,20 @@ class GemOccNode(Node):
         if nc.autosave_period > 0:
             self.create_timer(nc.autosave_period, self._guard(self._autosave_tick), callback_group=self._out_group)
 
-        s = self.services
+        s = self.map_services
         self.create_service(QueryOccupancy, "gem_occ/query_occupancy", s.query, callback_group=self._srv_group)
         self.create_service(SaveMap, "gem_occ/save_map", s.save, callback_group=self._srv_group)
         self.create_service(LoadMap, "gem_occ/load_map", s.load, callback_group=self._srv_group)
         self.create_service(Trigger, "gem_occ/reset", s.reset, callback_group=self._srv_group)
 
+        warm = self.pipeline.warm_up()
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name="gem_occ_worker", daemon=True)
         self._worker.start()
         self.get_logger().info(
             f"ready: cameras {cfg.cameras}, pose from {cfg.pose_source}, map frame {cfg.map_frame!r}, "
-            f"map_dir {self.map_dir}, queue {nc.queue_size} ({nc.queue_policy}), inputs {nc.input_reliability}"
+            f"map_dir {self.map_dir}, queue {nc.queue_size} ({nc.queue_policy}), inputs {nc.input_reliability}; "
+            f"kernels warmed up in {warm:.1f} s"
         )
 
     # ---------------------------------------------------------------- plumbing
@@ -173,7 +177,7 @@ class GemOccNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics from the pipeline counters."""
-        lat = list(self.services.query_latencies)
+        lat = list(self.map_services.query_latencies)
         extra = {
             "query_ms_last": 1e3 * lat[-1] if lat else 0.0,
             "query_ms_max": 1e3 * max(lat) if lat else 0.0,
@@ -192,7 +196,7 @@ class GemOccNode(Node):
         version = self.pipeline.map_version
         try:
             full = resolve_map_path(self.map_dir, self.config.node.autosave_path)
-            self.services.save_to(full)
+            self.map_services.save_to(full)
         except Exception as exc:
             self.get_logger().error(f"autosave failed: {exc}")
             return False
@@ -220,8 +224,11 @@ class GemOccNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``gem_occ_node``: spin until SIGINT / SIGTERM, then shut down cleanly."""
-    # rclpy's default signal handlers cover SIGINT and SIGTERM alike: both end the spin below.
-    rclpy.init(args=args)
+    # Our own handlers (not rclpy's, which shut the context down at once): SIGTERM is handled like SIGINT,
+    # and the shutdown below still has a valid context, so its log lines reach /rosout.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = GemOccNode()
     except ConfigError as exc:
@@ -235,10 +242,15 @@ def main(args: list[str] | None = None) -> int:
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        executor.spin()
+        # spin_once with a timeout (not spin()): the main thread returns to Python often enough to see the flag.
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        node.get_logger().info("shutdown requested")
         node.shutdown()
         executor.shutdown(timeout_sec=5.0)
         node.destroy_node()

@@ -1,0 +1,191 @@
+"""A client of a running ``gem_occ_node``: publishes frames, calls its services, reads its outputs.
+
+Used by the integration tests and ``gem-occ bench node``; spins its own executor in a background thread.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+
+import msg_adapters as ma
+from gem_occ_interfaces.msg import SubmapGraph
+from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
+from gem_occ_ros.ros.feed import frame_messages, tf_message
+from gem_occ_ros.ros.qos import map_output_qos, tf_qos, tf_static_qos
+from gem_occ_ros.types import Observation
+
+__all__ = ["GemOccClient"]
+
+_TYPES = {"image": Image, "camera_info": CameraInfo, "pose": PoseStamped, "depth": Image, "semantic": Image}
+
+
+class GemOccClient:
+    """Talks to ``gem_occ_node`` over DDS.
+
+    Args:
+        cameras: Camera namespaces to publish for.
+        context: rclpy Context (default: the global one, which must be initialised).
+        reliable: Publish inputs reliably (the node's best-effort subscriptions accept both).
+    """
+
+    def __init__(self, cameras: list[str] | None = None, *, context=None, reliable: bool = True) -> None:
+        self.cameras = cameras or ["camera"]
+        self.node = rclpy.create_node("gem_occ_client", context=context)
+        qos = QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+        )
+        self.pubs = {
+            (cam, s): self.node.create_publisher(t, f"{cam}/{s}", qos)
+            for cam in self.cameras
+            for s, t in _TYPES.items()
+        }
+        self.tf_pub = self.node.create_publisher(TFMessage, "/tf", tf_qos())
+        self.tf_static_pub = self.node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
+        self._lock = threading.Lock()
+        self.clouds: list[PointCloud2] = []
+        self.graphs: list[SubmapGraph] = []
+        self.diagnostics: dict[str, str] = {}
+        self.diag_count = 0
+        self.node.create_subscription(PointCloud2, "gem_occ/occupied_voxels", self._on_cloud, map_output_qos())
+        self.node.create_subscription(SubmapGraph, "gem_occ/submap_graph", self._on_graph, map_output_qos())
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.query_client = self.node.create_client(QueryOccupancy, "gem_occ/query_occupancy")
+        self.save_client = self.node.create_client(SaveMap, "gem_occ/save_map")
+        self.load_client = self.node.create_client(LoadMap, "gem_occ/load_map")
+        self.reset_client = self.node.create_client(Trigger, "gem_occ/reset")
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._spin = threading.Thread(target=self._spin_loop, daemon=True)
+        self._running = True
+        self._spin.start()
+
+    def _spin_loop(self) -> None:
+        while self._running:
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down under us: stop quietly
+                return
+
+    def close(self) -> None:
+        """Stop spinning and destroy the node."""
+        self._running = False
+        self._spin.join(timeout=5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+    # ------------------------------------------------------------------ outputs
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        with self._lock:
+            self.clouds.append(msg)
+
+    def _on_graph(self, msg: SubmapGraph) -> None:
+        with self._lock:
+            self.graphs.append(msg)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name.endswith(": pipeline"):
+                with self._lock:
+                    self.diagnostics = {kv.key: kv.value for kv in st.values}
+                    level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+                    self.diagnostics["_level"] = str(level)
+                    self.diagnostics["_message"] = st.message
+                    self.diag_count += 1
+
+    def diag(self, key: str, default: float = 0.0) -> float:
+        """A numeric value of the latest pipeline diagnostics."""
+        with self._lock:
+            v = self.diagnostics.get(key)
+        return float(v) if v is not None else default
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float, *, what: str = "condition") -> None:
+        """Poll ``predicate`` until true; AssertionError naming ``what`` after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}; diagnostics: {self.diagnostics}")
+
+    # ------------------------------------------------------------------- inputs
+    def wait_for_node(self, timeout: float = 30.0) -> None:
+        """Wait until the node subscribes to our image topics and its services are up."""
+        self.wait_for(
+            lambda: all(pub.get_subscription_count() > 0 for (_, s), pub in self.pubs.items() if s not in ("pose",)),
+            timeout,
+            what="the node's subscriptions",
+        )
+        for cl in (self.query_client, self.save_client, self.load_client, self.reset_client):
+            if not cl.wait_for_service(timeout_sec=timeout):
+                raise AssertionError(f"service {cl.srv_name} never appeared")
+        # Discovery is asymmetric: our writer may see the reader before the reader has matched our writer,
+        # and a best-effort reader does not recover samples sent in that gap.
+        time.sleep(0.5)
+
+    def publish_frame(
+        self, obs: Observation, *, camera: str = "camera", pose: bool = True, semantic: bool = True, **kw: Any
+    ) -> None:
+        """Publish one observation's messages (camera_info, pose, depth, semantic, then the image)."""
+        msgs = frame_messages(obs, semantic=semantic, **kw)
+        for stream in ("camera_info", "pose", "depth", "semantic", "image"):
+            if stream in msgs and (pose or stream != "pose"):
+                self.pubs[(camera, stream)].publish(msgs[stream])
+
+    def publish_tf(self, transforms: list[tuple[str, str, float, np.ndarray]], *, static: bool = False) -> None:
+        """Publish (parent, child, stamp s, T_parent_child) on /tf or /tf_static."""
+        (self.tf_static_pub if static else self.tf_pub).publish(tf_message(transforms))
+
+    # ----------------------------------------------------------------- services
+    def call(self, client, request, timeout: float = 30.0):
+        """Call a service and wait for the response (the background thread spins)."""
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                client.remove_pending_request(future)
+                raise AssertionError(f"service {client.srv_name} did not answer within {timeout} s")
+            time.sleep(0.005)
+        return future.result()
+
+    def query_points(self, points: np.ndarray, *, frame_id: str = "", stamp: float | None = None):
+        """query_occupancy with explicit points."""
+        req = QueryOccupancy.Request()
+        req.header.frame_id = frame_id
+        if stamp is not None:
+            req.header.stamp = ma.sec_to_stamp(stamp)
+        req.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(points, float)]
+        return self.call(self.query_client, req)
+
+    def query_box(self, bbox_min, bbox_max, resolution: float, *, frame_id: str = ""):
+        """query_occupancy over a box."""
+        req = QueryOccupancy.Request()
+        req.header.frame_id = frame_id
+        req.bbox_min = Point(x=float(bbox_min[0]), y=float(bbox_min[1]), z=float(bbox_min[2]))
+        req.bbox_max = Point(x=float(bbox_max[0]), y=float(bbox_max[1]), z=float(bbox_max[2]))
+        req.resolution = float(resolution)
+        return self.call(self.query_client, req)
+
+    def save(self, path: str):
+        """save_map."""
+        return self.call(self.save_client, SaveMap.Request(path=path))
+
+    def load(self, path: str):
+        """load_map."""
+        return self.call(self.load_client, LoadMap.Request(path=path))
+
+    def reset(self):
+        """reset."""
+        return self.call(self.reset_client, Trigger.Request())
