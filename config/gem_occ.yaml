@@ -6,6 +6,44 @@ gem_occ:
     map_frame: map
     map_dir: maps                  # save_map / load_map paths resolve under it (relative to the working dir)
     publish_rate: 1.0              # Hz of gem_occ/occupied_voxels and the submap graph; 0 = off
+    mapper:                        # memory core (GEM-Occ App. B); descriptions and ranges: gem_occ_ros/core/config.py
+      max_range: 5.0
+      min_range: 0.05
+      pixel_stride: 1
+      footprint_scale: 1.0
+      noise_model: quadratic
+      noise_a: 0.002
+      noise_b: 0.002
+      use_predicted_sigma: true
+      min_sigma: 0.015
+      max_sigma: 0.033
+      tau_m: 9.0
+      match_radius: 0.03
+      decay: 0.98
+      dl_occ: 0.85
+      dl_free: 0.4
+      logodds_min: -2.0
+      logodds_max: 3.5
+      insert_voxel: 0.03
+      hash_cell: 0.1
+      free_margin: 3.0
+      free_min_beta: 0.05
+      free_window: 3
+      free_voxel: 0.1
+      free_ray_stride: 4
+      free_min_count: 1
+      maintenance_period: 5
+      maintenance_budget: 20000
+      merge_radius: 0.03
+      merge_mahalanobis: 4.0
+      tau_sem: 0.5
+      prune_logodds: -1.0
+      prune_free_count: 5
+      prune_entropy: 0.95
+      prune_min_obs: 3
+      tau_occ: 0.5
+      query_cutoff: 3.0
+      num_threads: 2
     predictor:
       mode: oracle                 # rgbd | rgb | oracle
       weights: ""                  # empty = weights shipped in the package

@@ -78,15 +78,18 @@ class Scene:
         return self.lo.copy(), self.hi.copy()
 
     def transformed(self, T: np.ndarray) -> Scene:
-        """Not supported for rotations (boxes stay axis-aligned): translation only."""
-        if not np.allclose(T[:3, :3], np.eye(3)):
-            raise ValueError("Scene.transformed: translation only")
-        t = T[:3, 3]
-        return Scene(
-            self.lo + t,
-            self.hi + t,
-            [Box(tuple(np.add(b.lo, t)), tuple(np.add(b.hi, t)), b.label) for b in self.boxes],
-        )
+        """The scene moved by a rigid T whose rotation permutes axes (e.g. 90 degrees about z): boxes stay boxes."""
+        R, t = T[:3, :3], T[:3, 3]
+        if not np.allclose(np.abs(R).sum(axis=0), 1.0) or not np.allclose(np.abs(R), np.round(np.abs(R))):
+            raise ValueError("Scene.transformed: the rotation must map axes to axes")
+
+        def move(lo, hi):
+            a, b = R @ np.asarray(lo, float) + t, R @ np.asarray(hi, float) + t
+            return np.minimum(a, b), np.maximum(a, b)
+
+        lo, hi = move(self.lo, self.hi)
+        boxes = [Box(tuple(move(b.lo, b.hi)[0]), tuple(move(b.lo, b.hi)[1]), b.label) for b in self.boxes]
+        return Scene(lo, hi, boxes)
 
 
 def default_room() -> Scene:

@@ -1,0 +1,121 @@
+"""Queries: kappa and P_occ by hand, P_sem, states, the dense box layout, and IoU on the analytic room."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gem_occ_ros.bench.room import surface_voxels
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.query import box_centres, query_box, query_points
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.errors import InputError
+from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
+
+from .conftest import iso, one_hot
+
+
+def _two(cfg):
+    s = GaussianStore(cfg.hash_cell)
+    s.append(
+        mu=np.array([[0.0, 0, 0], [0.04, 0, 0]]),
+        cov=np.stack([iso(0.02), iso(0.01)]),
+        logodds=[math.log(3.0), 0.0],  # pi = 0.75 and 0.5
+        prob=np.stack([one_hot(3), one_hot(8)]),
+    )
+    return s
+
+
+def test_kappa_and_pocc_by_hand():
+    cfg = CoreConfig()
+    s = _two(cfg)
+    r = query_points(s, None, np.array([[0.02, 0, 0], [0.0, 0, 0], [1.0, 1.0, 1.0]]), cfg)
+    k1 = math.exp(-0.5 * (0.02 / 0.02) ** 2)  # x=0.02: 1 sigma from g0
+    k2 = math.exp(-0.5 * (0.02 / 0.01) ** 2)  # and 2 sigma from g1
+    p = 1 - (1 - 0.75 * k1) * (1 - 0.5 * k2)
+    assert r.p_occ[0] == pytest.approx(p, rel=1e-5)
+    # At x=0, g1 is 4 sigma away: beyond the 3-sigma cutoff, so only g0 counts: P_occ = pi_0.
+    assert r.p_occ[1] == pytest.approx(0.75, rel=1e-6)
+    w1, w2 = 0.75 * k1, 0.5 * k2
+    assert r.label_prob[0] == pytest.approx((w1 * 1.0) / (w1 + w2), rel=1e-4)
+    assert p < 0.5  # just below tau_occ: UNKNOWN (no free cache given), label 0
+    assert r.state.tolist() == [STATE_UNKNOWN, STATE_OCCUPIED, STATE_UNKNOWN]
+    assert r.label.tolist() == [0, 3, 0]
+    assert r.p_occ[2] == 0 and r.label_prob[2] == 0
+
+
+def test_threshold_and_label_only_where_occupied():
+    cfg = CoreConfig(tau_occ=0.8)
+    r = query_points(_two(cfg), None, np.array([[0.0, 0, 0]]), cfg)
+    assert r.state[0] == STATE_UNKNOWN and r.label[0] == 0 and r.label_prob[0] > 0.9
+
+
+def test_box_layout_matches_point_queries():
+    cfg = CoreConfig()
+    s = _two(cfg)
+    bmin, bmax, res = np.array([-0.1, -0.05, -0.075]), np.array([0.1, 0.05, 0.05]), 0.025
+    shape, r = query_box(s, None, bmin, bmax, res, cfg)
+    assert shape == (8, 4, 5)
+    centres = box_centres(bmin, shape, res)
+    i, j, k = 3, 1, 2
+    np.testing.assert_allclose(centres[(i * shape[1] + j) * shape[2] + k], bmin + (np.array([i, j, k]) + 0.5) * res)
+    rp = query_points(s, None, centres, cfg)
+    np.testing.assert_allclose(r.p_occ, rp.p_occ, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(r.state, rp.state)
+    np.testing.assert_array_equal(r.label, rp.label)
+
+
+def test_bad_queries_raise_input_error():
+    cfg = CoreConfig()
+    s = _two(cfg)
+    with pytest.raises(InputError, match="points"):
+        query_points(s, None, np.zeros((4, 2)), cfg)
+    with pytest.raises(InputError, match="NaN"):
+        query_points(s, None, np.array([[np.nan, 0, 0]]), cfg)
+    with pytest.raises(InputError, match="bbox_max"):
+        query_box(s, None, np.zeros(3), np.array([1.0, -1.0, 1.0]), 0.1, cfg)
+    with pytest.raises(InputError, match="resolution"):
+        query_box(s, None, np.zeros(3), np.ones(3), 0.0, cfg)
+
+
+def _occupied_voxels(m, scene, res=0.05):
+    bmin = np.floor(scene.lo / res) * res - res
+    bmax = np.ceil(scene.hi / res) * res + res
+    shape, r = m.query_box(bmin, bmax, res)
+    occ = np.flatnonzero(r.state == STATE_OCCUPIED)
+    nx, ny, nz = shape
+    idx = np.stack([occ // (ny * nz), (occ // nz) % ny, occ % nz], axis=1) + np.round(bmin / res).astype(int)
+    return set(map(tuple, idx.tolist()))
+
+
+def test_room_surfaces_recovered_iou(mapped_room, room_frames_qvga, scene):
+    gt = surface_voxels(room_frames_qvga, resolution=0.05)
+    pred = _occupied_voxels(mapped_room, scene)
+    iou = len(gt & pred) / len(gt | pred)
+    assert iou >= 0.9, f"IoU {iou:.3f} ({len(pred)} predicted, {len(gt)} true)"
+
+
+def test_room_labels_match_surfaces(mapped_room, room_frames_qvga):
+    f = room_frames_qvga[5]
+    v, u = np.mgrid[0 : f.depth.shape[0] : 7, 0 : f.depth.shape[1] : 7]
+    z = f.depth[v, u].ravel().astype(np.float64)
+    pc = np.stack([(u.ravel() - f.K[0, 2]) / f.K[0, 0] * z, (v.ravel() - f.K[1, 2]) / f.K[1, 1] * z, z], axis=1)
+    pw = pc @ f.T[:3, :3].T + f.T[:3, 3]
+    r = mapped_room.query(pw)
+    occ = r.state == STATE_OCCUPIED
+    assert occ.mean() > 0.95
+    assert (r.label[occ] == f.labels[v, u].ravel()[occ]).mean() > 0.9
+
+
+def test_room_free_inside_never_outside(mapped_room, scene):
+    rng = np.random.default_rng(1)
+    inner = rng.uniform(scene.lo + 0.5, scene.hi - 0.5, (4000, 3))
+    r = mapped_room.query(inner)
+    assert (r.state == STATE_FREE).mean() > 0.3
+    # Points 5..50 cm beyond a wall, floor or ceiling: behind every first hit, so never FREE.
+    out = rng.uniform(scene.lo - 0.5, scene.hi + 0.5, (20000, 3))
+    dist = np.maximum(scene.lo - out, out - scene.hi).max(axis=1)
+    out = out[dist > 0.05]
+    assert not np.any(mapped_room.query(out).state == STATE_FREE)
