@@ -38,7 +38,7 @@ def test_bad_value_names_the_key(values, key):
 
 
 def test_unknown_key_is_refused():
-    with pytest.raises(ConfigError, match="mapper.tau_x"):
+    with pytest.raises(ConfigError, match=r"mapper\.tau_x"):
         MapperConfig.from_dict({"mapper": {"tau_x": 1.0}})
 
 

@@ -85,7 +85,7 @@ def _occupied_voxels(m, scene, res=0.05):
     bmax = np.ceil(scene.hi / res) * res + res
     shape, r = m.query_box(bmin, bmax, res)
     occ = np.flatnonzero(r.state == STATE_OCCUPIED)
-    nx, ny, nz = shape
+    _, ny, nz = shape
     idx = np.stack([occ // (ny * nz), (occ // nz) % ny, occ % nz], axis=1) + np.round(bmin / res).astype(int)
     return set(map(tuple, idx.tolist()))
 
