@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from gem_occ_ros.config import MapperConfig  # noqa: E402
+from gem_occ_ros.config import MapperConfig
 
 
 def node_command() -> list[str]:
@@ -25,7 +25,7 @@ def node_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "gem_occ_ros.ros.node"]
 
 
-def write_params(path: Path, cfg: MapperConfig, **overrides: object) -> Path:
+def _write_params(path: Path, cfg: MapperConfig, **overrides: object) -> Path:
     """A params file of ``cfg`` with dotted ``overrides`` (``node__queue_size=2`` -> node.queue_size)."""
     for key, value in overrides.items():
         target = cfg
@@ -35,6 +35,12 @@ def write_params(path: Path, cfg: MapperConfig, **overrides: object) -> Path:
         setattr(target, leaf, value)
     cfg.to_yaml(path)
     return path
+
+
+@pytest.fixture
+def write_params() -> Callable[..., Path]:
+    """``write_params(path, cfg, node__queue_size=2, ...)``: a params file of cfg with dotted overrides."""
+    return _write_params
 
 
 class NodeProcess:
