@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 c = 0.5 * (sc.lo + sc.hi)
                 bmin = c - np.array([3.0, 3.0, 1.5])
                 extra["query_10k_ms"] = _time(lambda m=m, pts=pts: m.query(pts), 7)
-                extra["box_ms"] = _time(lambda m=m, b=bmin: m.query_box(b, b + (6.0, 6.0, 3.0), 0.05), 5)
+                extra["box_ms"] = _time(lambda m=m, b=bmin: m.query_box(b, np.add(b, (6.0, 6.0, 3.0)), 0.05), 5)
                 extra["box_cells"] = 120 * 120 * 60
             print(_row_text(row), flush=True)
     import numba
