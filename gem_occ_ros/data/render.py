@@ -91,6 +91,12 @@ class Renderer:
         self._emissive = atlas["emissive"]
         self._box_mat = np.array([b.material for b in scene.boxes], dtype=np.int64)
         self._box_label = np.array([b.label for b in scene.boxes], dtype=np.uint8)
+        # Lookup tables with one extra entry at the end, so index -1 (a miss) maps to "nothing".
+        self._box_label_ext = np.append(self._box_label, np.uint8(IGNORE))
+        self._tri_box_ext = np.append(self._tri_box, -1)
+        self._tri_face_ext = np.append(self._tri_face, np.int8(0))
+        self._ray_key: tuple | None = None
+        self._ray_cache = np.zeros((0, 3), dtype=np.float32)
         self._box_off = np.array([b.uv_offset for b in scene.boxes], dtype=np.float32)
         self._box_swap = np.array([b.uv_swap for b in scene.boxes], dtype=bool)
         self._room_lo = np.array([r.lo for r in scene.rooms], dtype=np.float64)
@@ -167,17 +173,24 @@ class Renderer:
         """
         T = np.asarray(T_world_cam, dtype=np.float64)
         R, c = T[:3, :3], T[:3, 3]
-        dcam = self.pixel_rays(np.asarray(K, dtype=np.float64), width, height)
-        dw = dcam @ R.T
-        o = np.broadcast_to(c, dw.shape)
-        t, box, face = self.cast(o, dw)
-        hit = box >= 0
-        depth = np.where(hit, t, 0.0).astype(np.float32)
-        sem = np.full(len(t), IGNORE, dtype=np.uint8)
-        sem[hit] = self._box_label[box[hit]]
-        rgb = np.zeros((len(t), 3), dtype=np.uint8)
-        if shade and hit.any():
-            rgb[hit] = self._shade(c, dw[hit], t[hit], box[hit], face[hit], rng)
+        key = (width, height, *np.asarray(K, dtype=np.float64).ravel().tolist())
+        if self._ray_key != key:
+            self._ray_cache = self.pixel_rays(np.asarray(K, dtype=np.float64), width, height).astype(np.float32)
+            self._ray_key = key
+        dw = self._ray_cache @ R.T.astype(np.float32)
+        o = np.empty_like(dw)
+        o[:] = c.astype(np.float32)
+        res = self._embree.run(o, dw, output=1)
+        prim = res["primID"]
+        t = res["tfar"]
+        box = np.where(prim >= 0, self._tri_box_ext[prim], -1)
+        depth = np.where(box >= 0, t, 0.0).astype(np.float32)
+        sem = self._box_label_ext[box]
+        if shade:
+            face = self._tri_face_ext[prim]
+            rgb = self._shade(c, dw, t, box, face, rng)
+        else:
+            rgb = np.zeros((len(t), 3), dtype=np.uint8)
         return RenderResult(
             rgb.reshape(height, width, 3),
             depth.reshape(height, width),
@@ -186,12 +199,12 @@ class Renderer:
         )
 
     def _shade(self, cam, d, t, box, face, rng) -> np.ndarray:
-        p, n, room, shadow_dir = _prepare(cam, d, t, face, self._room_lo, self._room_hi, self._lpos)
+        p, n, room, shadow_dir, test = _prepare(cam, d, t, box, face, self._room_lo, self._room_hi, self._lpos)
         vis = np.ones(len(p), dtype=np.float32)
         if self.shadows:
-            test = np.einsum("ij,ij->i", n, shadow_dir) > 0
-            occ = self.occluded(p[test] + n[test] * 1e-3, shadow_dir[test], 0.999)
-            vis[np.flatnonzero(test)[occ]] = 0.2
+            idx = np.flatnonzero(test)
+            occ = self.occluded(p[idx] + n[idx] * 1e-3, shadow_dir[idx], 0.999)
+            vis[idx[occ]] = 0.2
         seed = int(rng.integers(0, 2**62)) if rng is not None else 0
         sigma = self._noise if rng is not None else 0.0
         mats = (self._box_mat, self._box_off, self._box_swap, self._albedo, self._scale, self._spec, self._emissive)
@@ -200,13 +213,16 @@ class Renderer:
 
 
 @numba.njit(cache=True, parallel=True)
-def _prepare(cam, d, t, face, room_lo, room_hi, lpos):  # pragma: no cover - compiled
+def _prepare(cam, d, t, box, face, room_lo, room_hi, lpos):  # pragma: no cover - compiled
     n_pix = d.shape[0]
-    p = np.empty((n_pix, 3))
-    n = np.zeros((n_pix, 3))
+    p = np.zeros((n_pix, 3), dtype=np.float32)
+    n = np.zeros((n_pix, 3), dtype=np.float32)
     room = np.zeros(n_pix, dtype=np.int64)
-    sdir = np.empty((n_pix, 3))
+    sdir = np.zeros((n_pix, 3), dtype=np.float32)
+    test = np.zeros(n_pix, dtype=np.bool_)
     for i in numba.prange(n_pix):
+        if box[i] < 0:
+            continue
         for a in range(3):
             p[i, a] = cam[a] + d[i, a] * t[i]
         ax = face[i] // 2
@@ -224,9 +240,12 @@ def _prepare(cam, d, t, face, room_lo, room_hi, lpos):  # pragma: no cover - com
                 r = k + 1
                 break
         room[i] = r
+        dot = 0.0
         for a in range(3):
             sdir[i, a] = lpos[r, 0, a] - p[i, a]
-    return p, n, room, sdir
+            dot += sdir[i, a] * n[i, a]
+        test[i] = dot > 0
+    return p, n, room, sdir, test
 
 
 @numba.njit(cache=True, inline="always")
@@ -270,6 +289,11 @@ def _shade_kernel(
     nl = lpos.shape[1]
     for i in numba.prange(n_pix):
         b = box[i]
+        if b < 0:
+            out[i, 0] = 0
+            out[i, 1] = 0
+            out[i, 2] = 0
+            continue
         m = box_mat[b]
         ax = 0
         for a in range(3):

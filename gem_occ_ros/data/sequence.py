@@ -230,7 +230,7 @@ class HIOccSequence:
         if voxel_size is None:
             return gt
         factor = voxel_size / gt.grid.voxel_size
-        f = int(round(factor))
+        f = round(factor)
         if f < 1 or abs(factor - f) > 1e-6:
             raise DataError(f"stored scene GT at {gt.grid.voxel_size} m cannot give {voxel_size} m")
         return gt.downsample(f)

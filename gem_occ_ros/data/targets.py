@@ -190,7 +190,7 @@ class Target:
     def labels_at(self, voxel_size: float) -> tuple[np.ndarray, GridSpec]:
         """Dense labels at a coarser resolution (an integer multiple), by majority vote."""
         factor = voxel_size / self.grid.voxel_size
-        f = int(round(factor))
+        f = round(factor)
         if f < 1 or abs(factor - f) > 1e-6:
             raise DataError(f"target at {self.grid.voxel_size} m cannot be downsampled to {voxel_size} m")
         return downsample_labels(self.labels(), f), self.grid.coarsen(f)
