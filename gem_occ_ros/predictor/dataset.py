@@ -116,22 +116,29 @@ def find_sequences(dirs: Iterable[str | Path]) -> list[Path]:
     return seqs
 
 
-def iter_observations(dirs: Iterable[str | Path], *, stride: int = 1) -> Iterator[Observation]:
-    """Every ``stride``-th observation of the sequences under ``dirs``."""
+def _sequence_observations(path: Path, stride: int) -> Iterator[tuple[int, Observation]]:
+    """(viewpoint index, observation) of every ``stride``-th viewpoint; a panorama yields its sub-cameras."""
     from gem_occ_ros.data.sequence import HIOccSequence
+    from gem_occ_ros.types import ObservationGroup
 
+    seq = HIOccSequence.open(path)
+    for i in range(0, len(seq), stride):
+        obs = seq.viewpoint(i, target=False).observation
+        for o in obs if isinstance(obs, ObservationGroup) else [obs]:
+            yield i, o
+
+
+def iter_observations(dirs: Iterable[str | Path], *, stride: int = 1) -> Iterator[Observation]:
+    """Every ``stride``-th viewpoint's observations (sub-cameras of panoramas one by one) under ``dirs``."""
     for s in find_sequences(dirs):
-        for i, obs in enumerate(HIOccSequence.open(s)):
-            if i % stride == 0:
-                yield obs
+        for _, obs in _sequence_observations(s, stride):
+            yield obs
 
 
 def load_sequences(
     dirs: Iterable[str | Path], *, size: tuple[int, int], stride: int = 1, progress: bool = False
 ) -> FrameSet:
     """Every ``stride``-th frame of the HIOcc sequences under ``dirs`` at ``size`` = (width, height)."""
-    from gem_occ_ros.data.sequence import HIOccSequence
-
     dirs = list(dirs)
     seqs = find_sequences(dirs)
     out: list[tuple] = []
@@ -142,11 +149,9 @@ def load_sequences(
 
         it = tqdm(seqs, desc="loading", unit="seq")
     for s in it:
-        for i, obs in enumerate(HIOccSequence.open(s)):
-            if i % stride:
-                continue
+        for i, obs in _sequence_observations(s, stride):
             out.append(frame_from_observation(obs, size))
-            names.append(f"{s}#{i}")
+            names.append(f"{s}#{i}:{obs.camera}")
     if not out:
         raise DataError(f"no frames in {', '.join(str(d) for d in dirs)}")
     rgb, depth, sem, fx = zip(*out)

@@ -1,6 +1,8 @@
 """Write ``MODEL_CARD.md`` for a weights file from its metadata, an evaluation and a benchmark.
 
-Usage: ``python -m gem_occ_ros.predictor.model_card WEIGHTS --eval EVAL.json [--bench BENCH.json] --out CARD.md``
+Usage: ``python -m gem_occ_ros.predictor.model_card WEIGHTS --heldout DIR [--bench BENCH.json] --out CARD.md``
+(evaluates, records the figures in the weights' metadata, writes the card), or ``--eval EVAL.json`` instead
+of ``--heldout`` to only render a card from an earlier evaluation.
 """
 
 from __future__ import annotations
@@ -91,19 +93,60 @@ def render_card(weights: Path, meta: dict, params: int, evaluation: dict, bench:
     return "\n".join(lines)
 
 
+def finalize(weights: Path, heldout: Path, *, card: Path, bench: dict | None = None, extra: dict | None = None) -> dict:
+    """Evaluate ``weights`` on the held-out sequences and the two test frames, record both in its metadata,
+    and write the model card. Returns the held-out summary."""
+    from gem_occ_ros.predictor.config import PredictorConfig
+    from gem_occ_ros.predictor.dataset import iter_observations
+    from gem_occ_ros.predictor.evaluate import evaluate
+    from gem_occ_ros.predictor.network_predictor import NetworkPredictor
+    from gem_occ_ros.predictor.simdata import HELDOUT, TRAIN, describe, test_frames
+    from gem_occ_ros.predictor.weights import load_weights, save_weights
+
+    pred = NetworkPredictor(PredictorConfig(mode="rgb", weights=str(weights), num_threads=1))
+    summary = evaluate(pred, iter_observations([heldout]))
+    per_frame = []
+    for obs in test_frames():
+        s = evaluate(pred, [obs])
+        per_frame.append({k: s[k] for k in ("abs_rel", "delta1", "pixel_acc", "miou")})
+    net, meta = load_weights(weights)
+    meta.update(
+        heldout=HELDOUT,
+        heldout_description=describe(HELDOUT),
+        heldout_summary=summary,
+        test_frames=per_frame,
+        data_description=describe(TRAIN),
+        **(extra or {}),
+    )
+    save_weights(weights, net, meta=meta)
+    card.write_text(render_card(weights, meta, net.num_parameters(), summary, bench))
+    return summary
+
+
 def main(argv: list[str] | None = None) -> int:
     from gem_occ_ros.predictor.weights import load_weights
 
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("weights")
-    p.add_argument("--eval", required=True, help="JSON written by gem-occ eval predictor --json")
+    p.add_argument(
+        "--heldout", default=None, help="held-out sequences: evaluate, record in the weights, write the card"
+    )
+    p.add_argument("--eval", default=None, help="or: JSON written by gem-occ eval predictor --json")
     p.add_argument("--bench", default=None, help="JSON written by gem-occ bench predictor --json")
+    p.add_argument("--wall-minutes", type=float, default=None, help="wall time of data generation + training")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     path = Path(a.weights)
+    bench = json.loads(Path(a.bench).read_text()) if a.bench else None
+    if a.heldout:
+        extra = {"wall_minutes": a.wall_minutes} if a.wall_minutes else None
+        summary = finalize(path, Path(a.heldout), card=Path(a.out), bench=bench, extra=extra)
+        print(json.dumps(summary, indent=2))
+        return 0
+    if not a.eval:
+        p.error("give --heldout DIR or --eval JSON")
     net, meta = load_weights(path)
     evaluation = json.loads(Path(a.eval).read_text())
-    bench = json.loads(Path(a.bench).read_text()) if a.bench else None
     Path(a.out).write_text(render_card(path, meta, net.num_parameters(), evaluation, bench))
     return 0
 
