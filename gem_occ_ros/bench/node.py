@@ -1,0 +1,216 @@
+"""``gem-occ bench node``: end-to-end rate of ``gem_occ_node`` over real DDS on this host.
+
+Starts the node as a subprocess, publishes RGB-D frames (image, camera_info, depth, pose) of the analytic
+box room at a fixed rate, queries the map while it integrates, and reports frames integrated per second,
+the drop rate and the query latency under load, as a table and as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.errors import GemOccError
+
+__all__ = ["add_arguments", "main", "run"]
+
+_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_localhost.xml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``gem-occ bench node``."""
+    parser.add_argument("--rate", type=float, default=15.0, help="publish rate (Hz), default 15")
+    parser.add_argument("--seconds", type=float, default=10.0, help="publish for this long (s), default 10")
+    parser.add_argument("--width", type=int, default=320, help="image width (px), default 320")
+    parser.add_argument("--height", type=int, default=240, help="image height (px), default 240")
+    parser.add_argument("--config", type=Path, default=None, help="parameters YAML (default: built-in defaults)")
+    parser.add_argument("--queue-size", type=int, default=None, help="override node.queue_size")
+    parser.add_argument("--policy", choices=("drop_oldest", "keep_latest"), default=None, help="node.queue_policy")
+    parser.add_argument("--semantic", action="store_true", help="also publish the semantic label image")
+    parser.add_argument("--query-points", type=int, default=1000, help="points per query under load")
+    parser.add_argument("--query-period", type=float, default=0.5, help="seconds between queries")
+    parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON here")
+    parser.add_argument("--log", type=Path, default=None, help="keep the node's log here")
+
+
+def _ros_env() -> dict[str, str]:
+    # Localhost only, and a domain of our own unless the caller chose one: the bench never joins other graphs.
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    if _PROFILE.is_file():
+        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(_PROFILE))
+    return dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+def _node_command() -> list[str]:
+    script = Path(sys.executable).with_name("gem_occ_node")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "gem_occ_ros.ros.node"]
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the benchmark; returns the results (see the keys of the table)."""
+    env = _ros_env()
+    import rclpy
+
+    from gem_occ_ros.ros.client import GemOccClient
+    from gem_occ_ros.ros.feed import BoxRoom
+
+    cfg = MapperConfig.from_yaml(args.config) if args.config else MapperConfig()
+    if args.queue_size is not None:
+        cfg.node.queue_size = args.queue_size
+    if args.policy is not None:
+        cfg.node.queue_policy = args.policy
+    cfg.node.diagnostics_period = 0.5
+    room = BoxRoom(width=args.width, height=args.height)
+    n_distinct = 60
+    frames = [room.observation(i, n_distinct) for i in range(n_distinct)]
+    rng = np.random.default_rng(0)
+    query_pts = rng.uniform((0.2, 0.2, 0.2), (4.8, 3.8, 2.4), (args.query_points, 3))
+
+    with tempfile.TemporaryDirectory(prefix="gem_occ_bench_") as tmp:
+        cfg.map_dir = str(Path(tmp) / "maps")
+        params = Path(tmp) / "params.yaml"
+        cfg.to_yaml(params)
+        log = Path(tmp) / "node.log"
+        with log.open("w") as fh:
+            proc = subprocess.Popen(
+                [*_node_command(), "--ros-args", "--params-file", str(params)],
+                env=env,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                cwd=tmp,
+            )
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx)
+        client = None
+        try:
+            client = GemOccClient(context=ctx)
+            try:
+                client.wait_for_node(timeout=60.0)
+            except AssertionError as exc:
+                raise GemOccError(f"gem_occ_node did not come up: {exc}\n{log.read_text()[-2000:]}") from exc
+            latencies: list[float] = []
+            failures = 0
+            stop = threading.Event()
+
+            def query_loop() -> None:
+                nonlocal failures
+                while not stop.wait(args.query_period):
+                    t0 = time.perf_counter()
+                    try:
+                        ok = client.query_points(query_pts).success
+                    except AssertionError:
+                        ok = False
+                    latencies.append(time.perf_counter() - t0)
+                    failures += not ok
+
+            base_integrated = client.diag("integrated")
+            qt = threading.Thread(target=query_loop, daemon=True)
+            period, published = 1.0 / args.rate, max(1, round(args.seconds * args.rate))
+            t_start = time.monotonic()
+            qt.start()
+            for k in range(published):  # on a fixed schedule: a late frame does not shift the later ones
+                time.sleep(max(0.0, t_start + k * period - time.monotonic()))
+                obs = frames[k % n_distinct]
+                obs.stamp = k * period
+                client.publish_frame(obs, semantic=args.semantic)
+            t_pub = time.monotonic() - t_start + period
+            # The integrate rate under load: frames integrated while the inputs were coming in.
+            time.sleep(0.6)  # one diagnostics period, so the counters cover the publishing window
+            integrated_window = client.diag("integrated") - base_integrated
+            stop.set()
+            qt.join(timeout=30.0)
+            client.wait_for(lambda: client.diag("queue_length") == 0, 60.0, what="the queue to drain")
+            time.sleep(0.6)
+            d = dict(client.diagnostics)
+        finally:
+            if client is not None:
+                client.close()
+            rclpy.try_shutdown(context=ctx)
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            if args.log is not None:
+                args.log.parent.mkdir(parents=True, exist_ok=True)
+                args.log.write_text(log.read_text(errors="replace"))
+
+    def num(key: str) -> float:
+        return float(d.get(key, 0.0))
+
+    received, synced = num("received.camera/image"), num("frames_synced")
+    integrated, dropped = num("integrated"), num("dropped")
+    lat = np.array(latencies) * 1e3 if latencies else np.zeros(1)
+    drops = {k.split(".", 1)[1]: int(float(v)) for k, v in d.items() if k.startswith("dropped.")}
+    return {
+        "resolution": f"{args.width}x{args.height}",
+        "publish_hz": published / t_pub if t_pub > 0 else 0.0,
+        "published": published,
+        "received": int(received),
+        "synced": int(synced),
+        "integrated": int(integrated),
+        "integrated_hz": integrated_window / t_pub if t_pub > 0 else 0.0,
+        "dropped": int(dropped),
+        "drops": drops,
+        "drop_rate": dropped / synced if synced else 0.0,
+        "lost_in_transport": int(published - received),
+        "integrate_ms_mean": num("integrate_ms_mean"),
+        "integrate_ms_max": num("integrate_ms_max"),
+        "queries": len(latencies),
+        "query_failures": failures,
+        "query_points": args.query_points,
+        "query_ms_p50": float(np.percentile(lat, 50)),
+        "query_ms_p95": float(np.percentile(lat, 95)),
+        "query_ms_max": float(lat.max()),
+        "gaussians": int(num("gaussians")),
+        "memory_mb": num("memory_mb"),
+        "queue_size": cfg.node.queue_size,
+        "queue_policy": cfg.node.queue_policy,
+    }
+
+
+def _table(r: dict[str, Any]) -> str:
+    rows = [
+        ("resolution", r["resolution"]),
+        ("published", f"{r['published']} at {r['publish_hz']:.1f} Hz"),
+        ("received by the node", f"{r['received']} ({r['lost_in_transport']} lost in transport)"),
+        ("integrated", f"{r['integrated']} ({r['integrated_hz']:.1f} Hz while publishing)"),
+        ("dropped", f"{r['dropped']} ({100 * r['drop_rate']:.0f}% of synced; {r['drops'] or 'none'})"),
+        ("integrate ms mean / max", f"{r['integrate_ms_mean']:.1f} / {r['integrate_ms_max']:.1f}"),
+        (
+            f"query {r['query_points']} pts ms p50/p95/max",
+            f"{r['query_ms_p50']:.1f} / {r['query_ms_p95']:.1f} / {r['query_ms_max']:.1f} ({r['queries']} queries)",
+        ),
+        ("Gaussians / MB", f"{r['gaussians']} / {r['memory_mb']:.1f}"),
+        ("queue", f"{r['queue_size']} ({r['queue_policy']})"),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Entry point of ``gem-occ bench node``."""
+    if args.rate <= 0 or args.seconds <= 0:
+        raise GemOccError("--rate and --seconds must be positive")
+    results = run(args)
+    print(_table(results))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+        print(f"results: {args.json}")
+    return 0
