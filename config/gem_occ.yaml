@@ -60,6 +60,24 @@ gem_occ:
       min_support: 3
       max_rel_sigma: 0.5
       min_confidence: 0.0
+    hierarchy:                     # local cache, room submaps, building graph; see docs/hierarchy.md
+      enabled: true                # false = one flat Gaussian store (to measure the difference)
+      segment_period: 10           # observations between room re-segmentations
+      door_width: 1.1              # m: openings narrower than this separate rooms
+      min_room_area: 1.0           # m^2: smaller room cores are absorbed
+      min_opening_voxels: 4        # shared free voxels that make an opening (edge)
+      wall_min_logodds: 0.0        # Gaussians above this log-odds are wall evidence
+      max_grid_voxels: 40000000    # cap of the segmentation grid
+      level_tolerance: 1.0         # m: floors closer than this share a floor level
+      deactivate_after: 10         # observations without evidence before a submap leaves the cache
+      activate_fraction: 0.05      # share of a frame's points that pages an inactive submap in
+      ray_samples: 3               # points per sampled ray that mark touched submaps
+      compact_on_deactivate: true  # merge / prune a submap when it leaves the cache
+      float16: true                # compact encoding of inactive submaps
+      memory_budget_mb: 0.0        # MB; 0 = no budget
+      budget_policy: offload       # offload | coarsen
+      offload_dir: ""              # empty = a temporary folder
+      query_margin: 0.15           # m: queries visit submaps whose bounds + margin contain them
     node:
       queue_size: 4                # frames waiting for the worker
       queue_policy: drop_oldest    # drop_oldest | keep_latest

@@ -1,10 +1,14 @@
-"""Configuration of the hierarchical memory (section ``hierarchy``)."""
+"""Configuration of the hierarchical memory (section ``hierarchy``).
+
+The segmentation rule these parameters drive is described in ``docs/hierarchy.md``.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from gem_occ_ros.config import ConfigSection, param
+from gem_occ_ros.errors import ConfigError
 
 __all__ = ["HierarchyConfig"]
 
@@ -14,3 +18,69 @@ class HierarchyConfig(ConfigSection):
     """Local cache, room-level submaps and building graph."""
 
     enabled: bool = param(True, "Hierarchical memory (false = one flat Gaussian store)")
+    # --- room segmentation from the map (free-space connectivity, doorway-sized openings, wall evidence)
+    segment_period: int = param(
+        10, "Re-segment the explored space into rooms every n integrated observations", min=1, max=10000
+    )
+    door_width: float = param(
+        1.1,
+        "Widest opening (m) that still separates two rooms: free space is eroded by half of it, measured "
+        "horizontally from wall evidence, so passages narrower than this cut room cores apart",
+        min=0.2,
+        max=5.0,
+    )
+    min_room_area: float = param(
+        1.0, "Room cores whose floor footprint is below this (m^2) are absorbed by their neighbours", min=0.0, max=100.0
+    )
+    min_opening_voxels: int = param(
+        4, "Free voxels two segments must share to record an opening (graph edge) between them", min=1, max=10000
+    )
+    wall_min_logodds: float = param(
+        0.0, "Gaussians with log-odds above this are wall evidence for the segmentation", min=-20.0, max=20.0
+    )
+    max_grid_voxels: int = param(
+        40_000_000, "Upper bound on the voxels of the segmentation grid (larger maps use coarser voxels)", min=1000
+    )
+    level_tolerance: float = param(
+        1.0, "Submaps whose floors differ by less than this (m) share a floor level", min=0.05, max=10.0
+    )
+    # --- local cache
+    deactivate_after: int = param(
+        10, "A submap leaves the local cache after this many observations without evidence in it", min=1, max=100000
+    )
+    activate_fraction: float = param(
+        0.05,
+        "An inactive submap is paged into the cache when this share of a frame's sampled points falls in it "
+        "(or the camera is in it); a smaller glimpse is fused in the cache and filed into it later",
+        min=0.0,
+        max=1.0,
+    )
+    ray_samples: int = param(
+        3, "Points per sampled ray (between camera and hit) that mark the submaps a frame touches", min=0, max=32
+    )
+    # --- compaction and the memory budget
+    compact_on_deactivate: bool = param(True, "Run merge / prune over a submap when it leaves the cache")
+    float16: bool = param(
+        True, "Store inactive submaps compactly (int16 centres, float16 covariance / log-odds, uint8 classes)"
+    )
+    memory_budget_mb: float = param(
+        0.0,
+        "Resident map memory budget (MB); beyond it the policy applies to the oldest inactive submaps; 0 = none",
+        min=0.0,
+        max=1e6,
+    )
+    budget_policy: str = param(
+        "offload",
+        "When over budget: offload = write the oldest inactive submaps to disk (paged back in on query or revisit); "
+        "coarsen = merge them with twice the merge radius",
+        choices=("offload", "coarsen"),
+    )
+    offload_dir: str = param("", "Folder for offloaded submaps; empty = a temporary folder")
+    # --- queries
+    query_margin: float = param(
+        0.15, "A query visits the submaps whose bounds, grown by this (m), contain it", min=0.0, max=5.0
+    )
+
+    def validate(self, *, prefix: str = "") -> None:
+        if self.door_width <= 0:
+            raise ConfigError(f"{prefix}door_width: must be positive")

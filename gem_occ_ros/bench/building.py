@@ -1,0 +1,291 @@
+"""``gem-occ bench building``: hierarchical vs flat memory on simulated multi-room buildings.
+
+For each building (seed, storeys, perspective or panoramic) the simulator renders one sequence; the oracle
+predictor turns it into evidence once, and the same evidence is integrated by the flat Mapper memory and by
+the HierarchicalMemory. Reported per run:
+
+- submap-to-room agreement on the simulator's room ids: every GT free voxel (0.1 m) the map has observed as
+  free is given to the submap owning it; purity = share of voxels in their submap's majority room, coverage
+  = share of voxels in their room's majority submap;
+- recovered adjacency: a true doorway counts when its room pair is a graph edge (submaps mapped to their
+  majority room); an edge is "through a wall" when its rooms share no doorway, or its opening lies more than
+  1 m from every doorway of that pair;
+- memory MB and MB per m² explored (floor footprint of the observed free space, per storey, same for both);
+- dense-query ms: local boxes (6 x 6 x 3 m at 0.05 m around camera positions along the sequence) and the
+  whole building at the evaluation voxel, hierarchical (streamed submap by submap) vs flat;
+- IoU / mIoU of both on the GT grid, over voxels either map observed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.errors import InputError
+from gem_occ_ros.labels import STATE_FREE, STATE_UNKNOWN
+
+__all__ = ["add_arguments", "main", "run_building"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seeds", default="0", help="comma-separated building seeds")
+    parser.add_argument("--floors", default="2", help="comma-separated storey counts (1, 2)")
+    parser.add_argument("--frames", type=int, default=400, help="perspective frames per building")
+    parser.add_argument("--size", default="160x120", help="perspective image WxH")
+    parser.add_argument("--pano", action="store_true", help="also run a panoramic (6 sub-camera) sequence")
+    parser.add_argument("--pano-frames", type=int, default=60, help="panoramas per building")
+    parser.add_argument("--pano-size", type=int, default=96, help="cube-face side (px)")
+    parser.add_argument("--voxel", type=float, default=0.1, help="evaluation voxel (m)")
+    parser.add_argument("--local-queries", type=int, default=8, help="local dense queries timed per map")
+    parser.add_argument("--config", default=None, help="parameters YAML (default: built-in defaults)")
+    parser.add_argument("--json", default="out/bench/building.json", help="where to write the results")
+
+
+def _sequence(scene, seed: int, *, pano: bool, frames: int, size: tuple[int, int], pano_size: int) -> list:
+    from gem_occ_ros.data.sim import iter_frames
+
+    w, h = size
+    return [
+        f.observation
+        for f in iter_frames(scene, seed, frames=frames, width=w, height=h, pano=pano, pano_size=pano_size)
+    ]
+
+
+def _evidence(obs_list: list, cfg: MapperConfig) -> list[list]:
+    from gem_occ_ros.predictor import get_predictor
+
+    pred = get_predictor(cfg.predictor)
+    out = []
+    for o in obs_list:
+        members = list(o) if hasattr(o, "observations") else [o]
+        out.append([pred.predict(m.validate()) for m in members])
+    return out
+
+
+def _storey_of(z: np.ndarray, floors_z: list[float]) -> np.ndarray:
+    return np.searchsorted(np.asarray(floors_z) - 0.3, z, side="right") - 1
+
+
+def _explored_area(free_keys: np.ndarray, voxel: float, floors_z: list[float]) -> float:
+    from gem_occ_ros.hierarchy.segmentation import decode_keys
+
+    ijk = decode_keys(free_keys)
+    st = _storey_of((ijk[:, 2] + 0.5) * voxel, floors_z)
+    cols = np.unique(np.stack([ijk[:, 0], ijk[:, 1], st], axis=1), axis=0)
+    return float(len(cols) * voxel * voxel)
+
+
+def _time(fn, repeat: int = 1) -> tuple[float, Any]:
+    best = np.inf
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3, out
+
+
+def _agreement(scene, hier, voxel: float) -> dict[str, Any]:
+    gt = scene.voxelize(voxel)
+    pts = gt.grid.centers().reshape(-1, 3)
+    rid = gt.room_ids.reshape(-1)
+    sel = rid > 0
+    pts, rid = pts[sel], rid[sel]
+    seen = hier.query(pts).state == STATE_FREE
+    pts, rid = pts[seen], rid[seen]
+    own = hier.owner(pts)
+    n = len(own)
+    pairs = Counter(zip(own.tolist(), rid.tolist()))
+    subs = {s for s, _ in pairs}
+    rooms = {r for _, r in pairs}
+    by_sub = {s: max((c, r) for (s2, r), c in pairs.items() if s2 == s) for s in subs}
+    by_room = {r: max(c for (_, r2), c in pairs.items() if r2 == r) for r in rooms}
+    purity = sum(c for c, _ in by_sub.values()) / n if n else float("nan")
+    coverage = sum(by_room.values()) / n if n else float("nan")
+    room_of = {s: r for s, (_, r) in by_sub.items() if s > 0}
+    return {"purity": purity, "coverage": coverage, "room_of": room_of, "rooms_seen": sorted(rooms)}
+
+
+def _adjacency(scene, graph, room_of: dict[int, int], rooms_seen: list[int]) -> dict[str, Any]:
+    doors = [d for d in scene.doorways if d.rooms[0] in rooms_seen and d.rooms[1] in rooms_seen]
+    true_pairs = {tuple(sorted(d.rooms)) for d in scene.doorways}
+    edges = []
+    for e in graph.edges:
+        a, b = room_of.get(e.from_id), room_of.get(e.to_id)
+        if a is None or b is None or a == b:
+            continue
+        edges.append((tuple(sorted((a, b))), e))
+    found = {p for p, _ in edges}
+    recovered = sum(1 for d in doors if tuple(sorted(d.rooms)) in found)
+    through = 0
+    for p, e in edges:
+        if p not in true_pairs:
+            through += 1
+        elif e.opening:
+            near = [
+                np.linalg.norm(np.subtract(d.center[:2], e.doorway[:2]))
+                for d in scene.doorways
+                if tuple(sorted(d.rooms)) == p
+            ]
+            through += int(min(near) > 1.0)
+    return {
+        "doorways": len(doors),
+        "recovered": recovered,
+        "recall": recovered / len(doors) if doors else float("nan"),
+        "edges": len(edges),
+        "through_wall": through,
+    }
+
+
+def _local_boxes(evs: list[list], k: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    idx = np.linspace(len(evs) // 4, len(evs) - 1, k).astype(int)
+    out = []
+    for i in idx:
+        c = np.asarray(evs[i][0].T_world_cam)[:3, 3]
+        out.append((c - np.array([3.0, 3.0, 1.5]), c + np.array([3.0, 3.0, 1.5])))
+    return out
+
+
+def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size, pano_size: int, voxel: float,
+                 local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
+    """Map one simulated building with both memories; returns the row of the table."""
+    from gem_occ_ros.core.mapper import Mapper
+    from gem_occ_ros.data.metrics import occupancy_metrics
+    from gem_occ_ros.hierarchy.memory import HierarchicalMemory
+
+    t0 = time.perf_counter()
+    obs = _sequence(scene, seed, pano=pano, frames=frames, size=size, pano_size=pano_size)
+    evs = _evidence(obs, config)
+    del obs
+    t_sim = time.perf_counter() - t0
+
+    flat_cfg = replace(config, hierarchy=replace(config.hierarchy, enabled=False))
+    flat = Mapper(flat_cfg, predictor=object())
+    hier = HierarchicalMemory(config)
+    t_flat = t_hier = 0.0
+    for group in evs:
+        t = time.perf_counter()
+        flat.integrate_evidence(group)
+        t_flat += time.perf_counter() - t
+        t = time.perf_counter()
+        hier.integrate(group)
+        t_hier += time.perf_counter() - t
+
+    floors_z = sorted({r.lo[2] for r in scene.rooms if r.kind != "stairwell"})
+    area = _explored_area(flat.free.arrays()["keys"], flat.free.voxel, floors_z)
+
+    agree = _agreement(scene, hier, voxel)
+    adj = _adjacency(scene, hier.submap_graph(), agree["room_of"], agree["rooms_seen"])
+
+    lo, hi = scene.bounds(margin=0.1)
+    q_flat, (shape, r_flat) = _time(lambda: flat.query_box(lo, hi, voxel))
+    q_hier, (_, r_hier) = _time(lambda: hier.query_box(lo, hi, voxel))
+    boxes = _local_boxes(evs, local_queries)
+    l_flat = float(np.median([_time(lambda b=b: flat.query_box(b[0], b[1], 0.05))[0] for b in boxes]))
+    l_hier = float(np.median([_time(lambda b=b: hier.query_box(b[0], b[1], 0.05))[0] for b in boxes]))
+
+    from gem_occ_ros.data.grid import GridSpec
+
+    grid = GridSpec.make(lo, voxel, shape)
+    gt = scene.voxelize(grid=grid).labels
+    known = (r_flat.state != STATE_UNKNOWN) | (r_hier.state != STATE_UNKNOWN)
+    m_flat = occupancy_metrics(r_flat.state, r_flat.label, gt, known=known)
+    m_hier = occupancy_metrics(r_hier.state, r_hier.label, gt, known=known)
+
+    mb_flat = flat.memory_bytes() / 1e6
+    mb_hier = hier.memory_bytes() / 1e6
+    hs = hier.stats()
+    return {
+        "building": label,
+        "rooms": len(scene.rooms),
+        "doorways": len(scene.doorways),
+        "frames": len(evs),
+        "cameras": len(evs[0]),
+        "explored_m2": round(area, 2),
+        "submaps": hs["submaps"],
+        "purity": round(agree["purity"], 4),
+        "coverage": round(agree["coverage"], 4),
+        "doorways_seen": adj["doorways"],
+        "doorway_recall": round(adj["recall"], 4),
+        "edges": adj["edges"],
+        "edges_through_wall": adj["through_wall"],
+        "gaussians_flat": flat.num_gaussians,
+        "gaussians_hier": hier.num_gaussians,
+        "mb_flat": round(mb_flat, 2),
+        "mb_hier": round(mb_hier, 2),
+        "mb_per_m2_flat": round(mb_flat / area, 4),
+        "mb_per_m2_hier": round(mb_hier / area, 4),
+        "mem_ratio": round(mb_hier / mb_flat, 3),
+        "building_query_ms_flat": round(q_flat, 1),
+        "building_query_ms_hier": round(q_hier, 1),
+        "building_query_ratio": round(q_hier / q_flat, 3),
+        "local_query_ms_flat": round(l_flat, 1),
+        "local_query_ms_hier": round(l_hier, 1),
+        "local_query_ratio": round(l_hier / l_flat, 3),
+        "iou_flat": round(100 * m_flat.iou, 2),
+        "iou_hier": round(100 * m_hier.iou, 2),
+        "miou_flat": round(100 * m_flat.miou, 2),
+        "miou_hier": round(100 * m_hier.miou, 2),
+        "integrate_ms_flat": round(1e3 * t_flat / len(evs), 1),
+        "integrate_ms_hier": round(1e3 * t_hier / len(evs), 1),
+        "sim_s": round(t_sim, 1),
+    }
+
+
+_COLUMNS = [
+    ("building", "building"), ("rooms", "rooms"), ("submaps", "submaps"), ("purity", "purity"),
+    ("coverage", "coverage"), ("doorway_recall", "door rec."), ("edges_through_wall", "thru wall"),
+    ("mb_per_m2_flat", "MB/m2 flat"), ("mb_per_m2_hier", "MB/m2 hier"), ("mem_ratio", "mem x"),
+    ("local_query_ms_flat", "local q flat"), ("local_query_ms_hier", "local q hier"), ("local_query_ratio", "q x"),
+    ("building_query_ms_flat", "bldg q flat"), ("building_query_ms_hier", "bldg q hier"),
+    ("iou_flat", "IoU flat"), ("iou_hier", "IoU hier"), ("miou_flat", "mIoU flat"), ("miou_hier", "mIoU hier"),
+]  # fmt: skip
+
+
+def _table(rows: list[dict[str, Any]]) -> str:
+    heads = [h for _, h in _COLUMNS]
+    cells = [[str(r[k]) for k, _ in _COLUMNS] for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+    line = " | ".join(h.ljust(w) for h, w in zip(heads, widths))
+    sep = "-|-".join("-" * w for w in widths)
+    body = [" | ".join(c[i].ljust(widths[i]) for i in range(len(heads))) for c in cells]
+    return "\n".join([line, sep, *body])
+
+
+def main(args: argparse.Namespace) -> int:
+    from gem_occ_ros.data.sim import make_scene
+
+    config = MapperConfig.from_yaml(args.config) if args.config else MapperConfig()
+    try:
+        seeds = [int(s) for s in str(args.seeds).split(",") if s]
+        floors = [int(f) for f in str(args.floors).split(",") if f]
+        w, h = (int(v) for v in str(args.size).lower().split("x"))
+    except ValueError as exc:
+        raise InputError(f"bad --seeds / --floors / --size: {exc}") from exc
+    rows = []
+    for seed in seeds:
+        for fl in floors:
+            scene = make_scene("building", seed, floors=fl)
+            runs = [(False, args.frames)] + ([(True, args.pano_frames)] if args.pano else [])
+            for pano, n in runs:
+                name = f"b{seed}-{fl}fl-{'pano' if pano else 'persp'}"
+                row = run_building(
+                    scene, seed, label=name, pano=pano, frames=n, size=(w, h), pano_size=args.pano_size,
+                    voxel=args.voxel, local_queries=args.local_queries, config=config,
+                )  # fmt: skip
+                rows.append(row)
+                print(f"{name}: done ({row['sim_s']} s simulation)", flush=True)
+    print(_table(rows))
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"rows": rows}, indent=1))
+    print(f"wrote {out}")
+    return 0

@@ -1,0 +1,183 @@
+"""Compact storage of an inactive submap's Gaussians, and its offload to disk.
+
+An inactive submap needs no hash links and little precision: centres become int16 steps of ``MU_STEP``
+relative to the submap's anchor (±32 m), covariances float16 in units of ``COV_SCALE`` m² (their entries
+are 1e-5..1e-3 m², a range float16 holds to 1e-3 relative), log-odds and weight float16, the class
+distribution uint8 (renormalized on decode), counts saturate. 40 bytes instead of 118 per Gaussian.
+Without ``float16`` the arrays are kept as they are (only the hash is dropped).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.errors import MapFormatError
+
+__all__ = ["COV_SCALE", "MU_STEP", "CompactFree", "CompactGaussians"]
+
+MU_STEP = 1e-3
+COV_SCALE = 1e-4
+
+
+class CompactGaussians:
+    """The Gaussians of one submap at rest: compact arrays in RAM, or a file on disk when offloaded.
+
+    Args:
+        arrays: Field arrays (compact or full, see ``float16``).
+        anchor: (3,) origin of the int16 centres.
+        float16: Whether ``arrays`` are in the compact encoding.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], *, anchor: np.ndarray, float16: bool) -> None:
+        self._arrays: dict[str, np.ndarray] | None = arrays
+        self.anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
+        self.float16 = bool(float16)
+        self.n = len(arrays["logodds"])
+        self.path: Path | None = None
+
+    # ------------------------------------------------------------------ encode / decode
+    @classmethod
+    def from_store(cls, store: GaussianStore, *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
+        """Encode the live Gaussians of ``store``."""
+        a = {k: v.copy() for k, v in store.arrays().items()}
+        if not float16:
+            return cls(a, anchor=anchor, float16=False)
+        anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
+        rel = np.round((a["mu"].astype(np.float64) - anchor) / MU_STEP)
+        if len(rel) and np.abs(rel).max() > 32767:
+            # A submap larger than ±32 m does not fit int16 steps: keep it uncompressed.
+            return cls(a, anchor=anchor, float16=False)
+        prob = a["prob"]
+        pmax = np.maximum(prob.max(axis=1, keepdims=True), 1e-12) if len(prob) else prob
+        out = {
+            "mu": rel.astype(np.int16),
+            "cov": (a["cov"] / COV_SCALE).astype(np.float16),
+            "logodds": a["logodds"].astype(np.float16),
+            # Scaled to the row maximum so the dominant class keeps full resolution.
+            "prob": np.round(prob / pmax * 255.0).astype(np.uint8),
+            "weight": a["weight"].astype(np.float16),
+            "count": np.minimum(a["count"], 65535).astype(np.uint16),
+            "free_count": np.minimum(a["free_count"], 255).astype(np.uint8),
+            "stamp": a["stamp"].astype(np.float32),
+        }
+        return cls(out, anchor=anchor, float16=True)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Full-precision field arrays (as ``GaussianStore.arrays``)."""
+        a = self._load()
+        if not self.float16:
+            return {k: np.asarray(v, dtype=FIELDS[k][1]) for k, v in a.items()}
+        prob = a["prob"].astype(np.float32)
+        s = prob.sum(axis=1, keepdims=True)
+        prob = np.where(s > 0, prob / np.maximum(s, 1e-12), np.float32(1.0 / prob.shape[1])).astype(np.float32)
+        return {
+            "mu": (a["mu"].astype(np.float64) * MU_STEP + self.anchor).astype(np.float32),
+            "cov": a["cov"].astype(np.float32) * np.float32(COV_SCALE),
+            "logodds": a["logodds"].astype(np.float32),
+            "prob": prob,
+            "weight": a["weight"].astype(np.float32),
+            "count": a["count"].astype(np.int32),
+            "free_count": a["free_count"].astype(np.uint16),
+            "stamp": a["stamp"].astype(np.float64),
+        }
+
+    def to_store(self, cell_size: float) -> GaussianStore:
+        """A live GaussianStore (hash rebuilt)."""
+        return GaussianStore.from_arrays(self.to_arrays(), cell_size=cell_size)
+
+    def centres(self) -> np.ndarray:
+        """(n, 3) float64 centres (decoded without the other fields)."""
+        mu = self._load()["mu"]
+        return mu.astype(np.float64) * MU_STEP + self.anchor if self.float16 else mu.astype(np.float64)
+
+    def logodds(self) -> np.ndarray:
+        return self._load()["logodds"].astype(np.float32)
+
+    # ------------------------------------------------------------------ disk
+    @property
+    def offloaded(self) -> bool:
+        return self._arrays is None
+
+    def offload(self, path: Path) -> None:
+        """Write the arrays to ``path`` (.npz) and drop them from RAM."""
+        if self._arrays is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            np.savez(fh, **self._arrays)
+        self.path = path
+        self._arrays = None
+
+    def _load(self) -> dict[str, np.ndarray]:
+        if self._arrays is not None:
+            return self._arrays
+        try:
+            with np.load(self.path) as z:  # type: ignore[arg-type]
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise MapFormatError(f"{self.path}: cannot page in an offloaded submap: {exc}") from exc
+
+    def page_in(self) -> None:
+        """Bring offloaded arrays back into RAM."""
+        if self._arrays is None:
+            self._arrays = self._load()
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The stored (possibly compact) arrays, paging in if needed (for saving)."""
+        return self._load()
+
+    def memory_bytes(self) -> int:
+        """Bytes resident in RAM (0 when offloaded)."""
+        if self._arrays is None:
+            return 0
+        return int(sum(v.nbytes for v in self._arrays.values()))
+
+
+class CompactFree:
+    """The free-space voxels of one inactive submap: sorted keys (binary search instead of a hash).
+
+    18 bytes per voxel (key, saturated ray count, 4x4x4 sub-cell mask) instead of a hash table's slots.
+
+    Args:
+        keys: Packed cell keys of ``FreeSpaceCache`` (any order).
+        counts: Ray counts.
+        masks: Sub-cell bit masks.
+        voxel: Voxel size (m).
+    """
+
+    def __init__(self, keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, *, voxel: float) -> None:
+        order = np.argsort(keys, kind="stable")
+        self.keys = np.asarray(keys, dtype=np.int64)[order]
+        self.counts = np.minimum(np.asarray(counts)[order], 65535).astype(np.uint16)
+        self.masks = np.asarray(masks, dtype=np.int64)[order]
+        self.voxel = float(voxel)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays in the form of ``FreeSpaceCache.arrays``."""
+        return {"keys": self.keys, "counts": self.counts.astype(np.int64), "masks": self.masks}
+
+    def is_free(self, points: np.ndarray, *, min_count: int = 1) -> np.ndarray:
+        """Same answer as ``FreeSpaceCache.is_free`` on these voxels."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(len(pts), dtype=bool)
+        if len(self.keys) == 0 or len(pts) == 0:
+            return out
+        f = pts / self.voxel
+        ijk = np.floor(f).astype(np.int64)
+        sub = np.minimum(((f - ijk) * 4.0).astype(np.int64), 3)
+        off, m21 = 1 << 20, (1 << 21) - 1
+        key = ((ijk[:, 0] + off) & m21) << 42 | ((ijk[:, 1] + off) & m21) << 21 | ((ijk[:, 2] + off) & m21)
+        pos = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+        hit = (self.keys[pos] == key) & (self.counts[pos] >= min_count)
+        bit = sub[:, 0] * 16 + sub[:, 1] * 4 + sub[:, 2]
+        out[hit] = ((self.masks[pos[hit]] >> bit[hit]) & 1) == 1
+        return out
+
+    def memory_bytes(self) -> int:
+        return int(self.keys.nbytes + self.counts.nbytes + self.masks.nbytes)

@@ -1,0 +1,832 @@
+"""HierarchicalMemory: local cache + room-level submaps + building graph, with the Mapper's memory operations.
+
+Where the Gaussians are:
+
+- the **local cache** is one GaussianStore holding the Gaussians of the active submaps (those the current
+  evidence touches) and Gaussians not yet assigned to a room; fusion, free-space updates and maintenance
+  run on it only;
+- an **inactive submap** holds its Gaussians compactly (``CompactGaussians``), compacted by merge / prune
+  when it left the cache, possibly offloaded to disk under a memory budget.
+
+Every Gaussian is in exactly one place. Which submap owns a point is decided by the latest room
+segmentation of the map (``segmentation.segment_rooms``); submap ids are carried over between
+segmentations by the overlap of their free space, which also detects splits and merges (rule in
+``docs/hierarchy.md``). A frame first re-activates every submap its evidence touches, so revisiting a room
+fuses into that room's Gaussians instead of duplicating them.
+
+Free space is partitioned the same way: the active free cache (a ``FreeSpaceCache``) covers the local
+window, an inactive submap keeps its free voxels as sorted compact arrays (``CompactFree``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence
+from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
+from gem_occ_ros.core.fusion import fuse_evidence
+from gem_occ_ros.core.maintenance import maintain
+from gem_occ_ros.core.query import box_centres, box_shape, query_box, query_points
+from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.errors import InputError, MapFormatError
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
+from gem_occ_ros.hierarchy.segmentation import Segmentation, decode_keys, segment_rooms
+from gem_occ_ros.hierarchy.submap import Submap
+from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
+from gem_occ_ros.types import LocalEvidence, QueryResult
+
+__all__ = ["HierarchicalMemory", "Scope"]
+
+Scope = str | int | None
+"""Query scope: None or ``"building"`` (everything), ``"local"`` (the local cache), or a submap id."""
+
+_OFF = 1 << 20
+_MASK21 = (1 << 21) - 1
+
+
+def _encode(ijk: np.ndarray) -> np.ndarray:
+    ijk = np.asarray(ijk, dtype=np.int64)
+    return ((ijk[:, 0] + _OFF) & _MASK21) << 42 | ((ijk[:, 1] + _OFF) & _MASK21) << 21 | ((ijk[:, 2] + _OFF) & _MASK21)
+
+
+def _empty_result(n: int) -> QueryResult:
+    return QueryResult(
+        state=np.full(n, STATE_UNKNOWN, np.uint8),
+        label=np.zeros(n, np.uint8),
+        p_occ=np.zeros(n, np.float32),
+        label_prob=np.zeros(n, np.float32),
+    )
+
+
+class HierarchicalMemory:
+    """The hierarchical GEM-Occ memory (local cache, room submaps, building graph).
+
+    Offers the operations of the Mapper's flat memory: ``integrate``, ``maintain``, ``query``, ``query_box``,
+    ``memory_bytes``, ``reset`` and ``state`` / ``from_state`` for saving.
+
+    Args:
+        config: The full MapperConfig (sections ``mapper`` and ``hierarchy`` are used).
+    """
+
+    def __init__(self, config: Any) -> None:
+        self.config = config
+        self.cfg = config.mapper
+        self.hcfg = config.hierarchy
+        self._tmpdir: tempfile.TemporaryDirectory | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the whole map."""
+        self.cache = GaussianStore(self.cfg.hash_cell)
+        self.free = FreeSpaceCache(self.cfg.free_voxel)
+        self.submaps: dict[int, Submap] = {}
+        self.edges: dict[tuple[int, int], GraphEdge] = {}
+        self.seg: Segmentation | None = None
+        self.seg_ids = np.zeros(1, dtype=np.int32)  # segmentation label -> submap id (0 = none)
+        self.region_keys = np.zeros(0, dtype=np.int64)
+        self.region_ids = np.zeros(0, dtype=np.int32)
+        self.frames = 0
+        self.current = 0
+        self._cursor = 0
+        self._next_id = 1
+        self._last_cam: np.ndarray | None = None
+        self.events: list[tuple[str, int, tuple[int, ...]]] = []
+
+    @property
+    def num_gaussians(self) -> int:
+        return self.cache.n + sum(s.gaussians.n for s in self.submaps.values() if s.gaussians is not None)
+
+    @property
+    def active_ids(self) -> list[int]:
+        return sorted(i for i, s in self.submaps.items() if s.active)
+
+    def memory_bytes(self) -> int:
+        """Resident bytes: cache store, compact submaps, free cache and the segmentation bookkeeping."""
+        b = self.cache.memory_bytes() + self.free.memory_bytes()
+        b += sum(s.memory_bytes() for s in self.submaps.values())
+        b += self.region_keys.nbytes + self.region_ids.nbytes
+        if self.seg is not None:
+            b += self.seg.owner.nbytes
+        return int(b)
+
+    def explored_area(self) -> float:
+        """Floor area (m^2) of the observed free space, summed over submaps."""
+        return float(sum(s.area for s in self.submaps.values()))
+
+    def stats(self) -> dict[str, Any]:
+        area = self.explored_area()
+        mem = self.memory_bytes()
+        return {
+            "submaps": len(self.submaps),
+            "active_submaps": len(self.active_ids),
+            "cache_gaussians": self.cache.n,
+            "num_gaussians": self.num_gaussians,
+            "edges": len(self.edges),
+            "explored_area_m2": area,
+            "memory_bytes": mem,
+            "mb_per_m2": mem / 1e6 / area if area > 0 else 0.0,
+            "offloaded_submaps": sum(
+                1 for s in self.submaps.values() if s.gaussians is not None and s.gaussians.offloaded
+            ),
+        }
+
+    # ------------------------------------------------------------------ ownership
+    def owner(self, points: np.ndarray) -> np.ndarray:
+        """Submap id owning each (N, 3) point by the latest segmentation (0 = none yet)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.seg is None or len(pts) == 0:
+            return np.zeros(len(pts), dtype=np.int32)
+        lab = self.seg.lookup(pts)
+        return self.seg_ids[np.minimum(lab, len(self.seg_ids) - 1)]
+
+    # ------------------------------------------------------------------ integration
+    def integrate(self, evidences: list[LocalEvidence]) -> Any:
+        """Fuse one observation (all sub-cameras of a group); returns the core's IntegrateStats."""
+        from gem_occ_ros.core.mapper import IntegrateStats  # lazy: the Mapper imports this module
+
+        cfg = self.cfg
+        st = IntegrateStats()
+        ms = st.ms
+        t = time.perf_counter()
+        batches = [build_evidence(ev, cfg) for ev in evidences]
+        batch = EvidenceBatch.concatenate(batches)
+        ms["evidence"] = _lap(t)
+
+        t = time.perf_counter()
+        stamp_ns = round(float(evidences[0].stamp) * 1e9)
+        touched = self._touched(evidences, batches)
+        for sid in touched:
+            sm = self.submaps.get(sid)
+            if sm is None:
+                continue
+            if not sm.active:
+                self._activate(sid)
+            sm.last_touch = self.frames
+            sm.last_update_ns = stamp_ns
+        ms["cache"] = _lap(t)
+
+        t = time.perf_counter()
+        if self.cache.n and cfg.dl_free > 0:
+            beta = np.zeros(self.cache.n, dtype=np.float64)
+            for ev in evidences:
+                free_space_beta(self.cache, ev, cfg, beta=beta)
+            st.free_updated = apply_free_beta(self.cache, beta, cfg)
+        for ev in evidences:
+            st.free_rays += self.free.integrate(ev, cfg)
+        ms["free_space"] = _lap(t)
+
+        t = time.perf_counter()
+        fs = fuse_evidence(self.cache, batch, cfg, stamp=float(evidences[0].stamp))
+        st.evidence, st.matched, st.updated, st.inserted = fs.evidence, fs.matched, fs.updated, fs.inserted
+        ms["match_fuse"] = _lap(t)
+
+        self.frames += 1
+        t = time.perf_counter()
+        if cfg.maintenance_period and self.frames % cfg.maintenance_period == 0:
+            mst = maintain(self.cache, cfg, cursor=self._cursor)
+            self._cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
+        ms["maintenance"] = _lap(t)
+
+        t = time.perf_counter()
+        if self.frames == 1 or self.frames % self.hcfg.segment_period == 0:
+            self.resegment()
+        self._track_camera(np.asarray(evidences[0].T_world_cam, float)[:3, 3], stamp_ns)
+        for sid in self.active_ids:
+            if self.frames - self.submaps[sid].last_touch > self.hcfg.deactivate_after and sid != self.current:
+                self._deactivate(sid)
+        self._enforce_budget()
+        ms["hierarchy"] = _lap(t)
+        ms["total"] = sum(ms.values())
+        st.num_gaussians = self.num_gaussians
+        return st
+
+    def _touched(self, evidences: list[LocalEvidence], batches: list[EvidenceBatch]) -> set[int]:
+        """Submaps the frame's evidence falls in: hits, points along sampled rays, the camera."""
+        if self.seg is None:
+            return set()
+        cams = np.array([np.asarray(ev.T_world_cam, float)[:3, 3] for ev in evidences])
+        pts = []
+        k = self.hcfg.ray_samples
+        for cam, b in zip(cams, batches):
+            hits = b.mu[::4].astype(np.float64)
+            pts.append(hits)
+            if k and len(hits):
+                f = (np.arange(1, k + 1) / (k + 1))[:, None, None]
+                pts.append((cam + f * (hits[::4] - cam)).reshape(-1, 3))
+        own = self.owner(np.concatenate(pts)) if pts else np.zeros(0, np.int32)
+        ids, counts = np.unique(own, return_counts=True)
+        # A glimpse (a few points through a doorway) does not page a room in: its evidence is fused in the
+        # cache and filed into the room at the next segmentation, where compaction merges duplicates.
+        need = max(1.0, self.hcfg.activate_fraction * len(own))
+        out = {int(i) for i, c in zip(ids, counts) if i > 0 and c >= need}
+        out.update(int(i) for i in self.owner(cams) if i > 0)
+        return out
+
+    def _track_camera(self, cam: np.ndarray, stamp_ns: int) -> None:
+        sid = int(self.owner(cam[None])[0])
+        if sid > 0 and sid in self.submaps:
+            prev = self.current
+            if prev and prev != sid and prev in self.submaps and self._last_cam is not None:
+                self._traversal(prev, sid, self._last_cam, cam)
+            self.current = sid
+            self.submaps[sid].last_touch = self.frames
+        self._last_cam = cam.copy()
+
+    def _traversal(self, a: int, b: int, p: np.ndarray, q: np.ndarray) -> None:
+        """Count a camera crossing; a new edge only when the straight path is observed free space."""
+        key = (min(a, b), max(a, b))
+        e = self.edges.get(key)
+        if e is None:
+            samples = p + np.linspace(0.0, 1.0, 21)[:, None] * (q - p)
+            if self._with_free(_empty_result(len(samples)), samples, None).state.mean() < 0.8 * STATE_FREE:
+                return
+            e = GraphEdge(key[0], key[1], tuple(float(v) for v in 0.5 * (p + q)))  # type: ignore[arg-type]
+            self.edges[key] = e
+        e.traversals += 1
+
+    # ------------------------------------------------------------------ cache in / out
+    def _activate(self, sid: int) -> None:
+        sm = self.submaps[sid]
+        if sm.gaussians is None:
+            return
+        if sm.gaussians.n:
+            self.cache.append(**sm.gaussians.to_arrays())
+        if sm.free is not None and len(sm.free):
+            self.free.extend(FreeSpaceCache.from_arrays(sm.free.to_arrays(), voxel=self.free.voxel))
+        sm.gaussians = None
+        sm.free = None
+        sm.wall_ijk = np.zeros((0, 3), np.int32)
+
+    def _deactivate(self, sid: int) -> None:
+        sm = self.submaps[sid]
+        if not sm.active:
+            return
+        mask = self.owner(self.cache.mu) == sid if self.cache.n else np.zeros(0, bool)
+        sub = self.cache.subset(mask)
+        self.cache.remove(mask)
+        if self.hcfg.compact_on_deactivate and sub.n:
+            maintain(sub, self.cfg, cursor=0, budget=sub.n)
+        self._store_inactive(sm, sub)
+        self._file_free()
+        self.events.append(("deactivate", sid, ()))
+
+    def _file_free(self) -> None:
+        """Move the active free voxels owned by inactive submaps into their compact free sets."""
+        fa = self.free.arrays()
+        if len(fa["keys"]) == 0:
+            return
+        own = self.owner((decode_keys(fa["keys"]) + 0.5) * self.free.voxel)
+        ids = [int(i) for i in np.unique(own) if i in self.submaps and not self.submaps[int(i)].active]
+        if not ids:
+            return
+        out = np.isin(own, ids)
+        for o in ids:
+            sm = self.submaps[o]
+            sel = own == o
+            parts = [{k: v[sel] for k, v in fa.items()}]
+            if sm.free is not None:
+                parts.append(sm.free.to_arrays())
+            cat = {k: np.concatenate([p[k] for p in parts]) for k in ("keys", "counts", "masks")}
+            # Duplicate keys (voxels seen while active and before) merge as FreeSpaceCache.extend does.
+            u, inv = np.unique(cat["keys"], return_inverse=True)
+            counts = np.bincount(inv, weights=cat["counts"], minlength=len(u)).astype(np.int64)
+            masks = np.zeros(len(u), np.int64)
+            np.bitwise_or.at(masks, inv, cat["masks"])
+            sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
+        keep = ~out
+        self.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=self.free.voxel)
+
+    def _store_inactive(self, sm: Submap, sub: GaussianStore) -> None:
+        b = sub.bounds(sigmas=self.cfg.query_cutoff)
+        if b is not None:
+            sm.lo = np.minimum(sm.lo, b[0])
+            sm.hi = np.maximum(sm.hi, b[1])
+        sm.gaussians = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=self.hcfg.float16)
+        sm.num_gaussians = sub.n
+        sm.wall_ijk = self._wall_ijk(sub.mu, sub.logodds)
+
+    def _wall_ijk(self, mu: np.ndarray, logodds: np.ndarray) -> np.ndarray:
+        sel = logodds > self.hcfg.wall_min_logodds
+        if not sel.any():
+            return np.zeros((0, 3), np.int32)
+        ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
+        # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
+        return decode_keys(np.unique(_encode(ijk))).astype(np.int32)
+
+    def _enforce_budget(self) -> None:
+        budget = self.hcfg.memory_budget_mb * 1e6
+        if budget <= 0 or self.memory_bytes() <= budget:
+            return
+        inactive = sorted(
+            (s for s in self.submaps.values() if s.gaussians is not None and not s.gaussians.offloaded),
+            key=lambda s: s.last_touch,
+        )
+        for sm in inactive:
+            if self.memory_bytes() <= budget:
+                break
+            if self.hcfg.budget_policy == "offload":
+                sm.gaussians.offload(self._offload_dir() / f"submap_{sm.id}.npz")  # type: ignore[union-attr]
+                self.events.append(("offload", sm.id, ()))
+            else:
+                store = sm.gaussians.to_store(self.cfg.hash_cell)  # type: ignore[union-attr]
+                c = self.cfg
+                coarse = dataclasses.replace(
+                    c,
+                    merge_radius=min(2 * c.merge_radius, 0.5 * c.hash_cell),
+                    merge_mahalanobis=2 * c.merge_mahalanobis,
+                    max_sigma=min(2 * c.max_sigma, c.hash_cell / c.query_cutoff),
+                )
+                maintain(store, coarse, cursor=0, budget=store.n)
+                self._store_inactive(sm, store)
+                self.events.append(("coarsen", sm.id, ()))
+
+    def _offload_dir(self) -> Path:
+        if self.hcfg.offload_dir:
+            return Path(self.hcfg.offload_dir)
+        if self._tmpdir is None:
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="gem_occ_submaps_")
+        return Path(self._tmpdir.name)
+
+    def maintain(self, *, budget: int | None = None) -> tuple[int, int]:
+        """One merge / prune pass over the local cache; returns (merged, pruned)."""
+        mst = maintain(self.cache, self.cfg, cursor=self._cursor, budget=budget or max(self.cache.n, 1))
+        self._cursor = mst.cursor
+        return mst.merged, mst.pruned
+
+    # ------------------------------------------------------------------ segmentation
+    def resegment(self) -> None:
+        """Re-segment the explored space into rooms; carry ids over, split / merge, move Gaussians."""
+        frees = [self.free.arrays()] + [s.free.to_arrays() for s in self.submaps.values() if s.free is not None]
+        free_ijk = np.concatenate([decode_keys(f["keys"][f["counts"] >= self.cfg.free_min_count]) for f in frees])
+        walls = [self._wall_ijk(self.cache.mu, self.cache.logodds)]
+        walls += [s.wall_ijk for s in self.submaps.values() if not s.active]
+        wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
+        voxel = self.free.voxel
+        if len(free_ijk):
+            ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
+            cells = float(np.prod(ext.max(axis=0) - ext.min(axis=0) + 3))
+            f = int(np.ceil((cells / self.hcfg.max_grid_voxels) ** (1 / 3))) if cells > self.hcfg.max_grid_voxels else 1
+            if f > 1:
+                # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
+                free_ijk, wall_ijk, voxel = free_ijk // f, wall_ijk // f, voxel * f
+        seg = segment_rooms(
+            free_ijk, wall_ijk, voxel=voxel, door_width=self.hcfg.door_width,
+            min_room_area=self.hcfg.min_room_area, min_opening_voxels=self.hcfg.min_opening_voxels,
+        )  # fmt: skip
+        if seg is None:
+            return
+        ijk, labels = seg.open_voxels()
+        keys = _encode(ijk)
+        label_to_id = self._match_ids(keys, labels, seg)
+        seg.owner = seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner
+        seg.open_labels = np.zeros((0, 0, 0), np.int16)  # not needed past this point
+        self.seg = seg
+        self.seg_ids = label_to_id
+        order = np.argsort(keys)
+        self.region_keys = keys[order]
+        self.region_ids = label_to_id[labels[order]].astype(np.int32)
+        self._update_submaps(seg, label_to_id)
+        self._reassign()
+        self._update_edges(seg, label_to_id)
+        self._update_levels()
+
+    def _match_ids(self, keys: np.ndarray, labels: np.ndarray, seg: Segmentation) -> np.ndarray:
+        """Submap id of every new segment label: the old submap it overlaps most; merges and splits logged."""
+        n_lab = max(seg.segments) if seg.segments else 0
+        out = np.zeros(n_lab + 1, dtype=np.int32)
+        overlap: dict[tuple[int, int], int] = {}
+        if len(self.region_keys):
+            pos = np.searchsorted(self.region_keys, keys)
+            pos = np.minimum(pos, len(self.region_keys) - 1)
+            hit = self.region_keys[pos] == keys
+            packed = labels[hit].astype(np.int64) << 32 | self.region_ids[pos[hit]].astype(np.int64)
+            if len(packed):
+                u, c = np.unique(packed, return_counts=True)
+                overlap = {(int(a >> 32), int(a & 0xFFFFFFFF)): int(n) for a, n in zip(u, c)}
+        used: set[int] = set()
+        for (lab, old), _n in sorted(overlap.items(), key=lambda kv: -kv[1]):
+            if out[lab] == 0 and old not in used and old in self.submaps:
+                out[lab] = old
+                used.add(old)
+        for lab in seg.segments:
+            if out[lab] == 0:
+                out[lab] = self._new_submap(seg.segments[lab])
+                split_from = [old for (la, old), _ in overlap.items() if la == lab and old in used]
+                if split_from:
+                    self.events.append(("split", int(out[lab]), tuple(split_from)))
+        # Old submaps that lost their region to another segment were merged into it.
+        for (lab, old), _n in sorted(overlap.items(), key=lambda kv: -kv[1]):
+            if old not in used and old in self.submaps and out[lab] != old:
+                self._merge_submap(old, int(out[lab]))
+                used.add(old)
+        return out
+
+    def _new_submap(self, info: Any) -> int:
+        sid = self._next_id
+        self._next_id += 1
+        self.submaps[sid] = Submap(
+            sid, info.lo.copy(), info.hi.copy(), floor_z=info.floor_z, area=info.area,
+            last_touch=self.frames, created=self.frames,
+        )  # fmt: skip
+        return sid
+
+    def _merge_submap(self, old: int, into: int) -> None:
+        """Fold submap ``old`` into ``into``: its Gaussians go to the cache (re-assigned by ownership)."""
+        sm = self.submaps[old]
+        if not sm.active:
+            self._activate(old)
+        dst = self.submaps[into]
+        dst.lo = np.minimum(dst.lo, sm.lo)
+        dst.hi = np.maximum(dst.hi, sm.hi)
+        dst.last_touch = max(dst.last_touch, sm.last_touch)
+        del self.submaps[old]
+        for (a, b), e in list(self.edges.items()):
+            if old in (a, b):
+                del self.edges[(a, b)]
+                other = b if a == old else a
+                if other != into:
+                    key = (min(other, into), max(other, into))
+                    self.edges.setdefault(key, GraphEdge(key[0], key[1], e.doorway)).traversals += e.traversals
+        if self.current == old:
+            self.current = into
+        self.events.append(("merge", into, (old,)))
+
+    def _update_submaps(self, seg: Segmentation, label_to_id: np.ndarray) -> None:
+        for lab, info in seg.segments.items():
+            sm = self.submaps[int(label_to_id[lab])]
+            sm.area = info.area
+            sm.floor_z = info.floor_z
+            if sm.active:
+                sm.lo, sm.hi = info.lo.copy(), info.hi.copy()
+            else:
+                sm.lo = np.minimum(sm.lo, info.lo)
+                sm.hi = np.maximum(sm.hi, info.hi)
+
+    def _reassign(self) -> None:
+        """Put every Gaussian where its owner is: cache Gaussians of inactive owners re-activate them,
+        inactive submaps' Gaussians owned by another submap move there."""
+        if self.cache.n:
+            own = self.owner(self.cache.mu)
+            inactive = [int(i) for i in np.unique(own) if i in self.submaps and not self.submaps[int(i)].active]
+            if inactive:
+                out = np.isin(own, inactive)
+                arrays = {k: getattr(self.cache, k)[out] for k in FIELDS}
+                for o in inactive:
+                    self._file_into(self.submaps[o], {k: v[own[out] == o] for k, v in arrays.items()})
+                self.cache.remove(out)
+        for sid in [i for i, s in self.submaps.items() if not s.active]:
+            g = self.submaps[sid].gaussians
+            if g is None or g.offloaded or g.n == 0:
+                continue
+            own = self.owner(g.centres())
+            moved = (own != sid) & (own > 0) & np.isin(own, list(self.submaps))
+            if moved.any():
+                self._move_out(sid, own, moved)
+        counts = np.bincount(self.owner(self.cache.mu), minlength=self._next_id) if self.cache.n else None
+        for sid, sm in self.submaps.items():
+            if sm.active:
+                sm.num_gaussians = int(counts[sid]) if counts is not None and sid < len(counts) else 0
+            elif sm.gaussians is not None:
+                sm.num_gaussians = sm.gaussians.n
+        # Empty submaps with no region left disappear.
+        alive = {int(v) for v in np.unique(self.region_ids)}
+        for sid in [i for i, s in self.submaps.items() if i not in alive and s.num_gaussians == 0]:
+            del self.submaps[sid]
+            self.edges = {k: e for k, e in self.edges.items() if sid not in k}
+
+    def _move_out(self, sid: int, own: np.ndarray, moved: np.ndarray) -> None:
+        """Move the Gaussians of inactive submap ``sid`` whose owner changed to that owner."""
+        sm = self.submaps[sid]
+        arrays = sm.gaussians.to_arrays()  # type: ignore[union-attr]
+        for o in np.unique(own[moved]):
+            self._file_into(self.submaps[int(o)], {k: v[own == o] for k, v in arrays.items()})
+        keep = GaussianStore.from_arrays({k: v[~moved] for k, v in arrays.items()}, cell_size=self.cfg.hash_cell)
+        self._store_inactive(sm, keep)
+
+    def _file_into(self, dst: Submap, part: dict[str, np.ndarray]) -> None:
+        """Add Gaussians to submap ``dst`` (the cache when active, else its compact store)."""
+        if dst.active:
+            self.cache.append(**part)
+            return
+        if dst.gaussians is not None and dst.gaussians.offloaded:
+            dst.gaussians.page_in()
+        old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
+        arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part
+        store = GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
+        n_new = len(part["mu"])
+        if self.hcfg.compact_on_deactivate and n_new:
+            # Merge the newcomers with what the submap held (a glimpse re-observed its surfaces).
+            maintain(store, self.cfg, cursor=store.n - n_new, budget=n_new)
+        self._store_inactive(dst, store)
+
+    def _update_edges(self, seg: Segmentation, label_to_id: np.ndarray) -> None:
+        seen = set()
+        for op in seg.openings:
+            a, b = int(label_to_id[op.labels[0]]), int(label_to_id[op.labels[1]])
+            if a == b or a not in self.submaps or b not in self.submaps:
+                continue
+            key = (min(a, b), max(a, b))
+            e = self.edges.get(key)
+            if e is None:
+                e = self.edges[key] = GraphEdge(key[0], key[1], tuple(float(v) for v in op.center))  # type: ignore[arg-type]
+            e.doorway = tuple(float(v) for v in op.center)  # type: ignore[assignment]
+            e.opening = True
+            seen.add(key)
+        for key in list(self.edges):
+            e = self.edges[key]
+            if key not in seen and e.opening:
+                e.opening = False
+            if not e.opening and e.traversals == 0:
+                del self.edges[key]
+
+    def _update_levels(self) -> None:
+        zs = sorted(s.floor_z for s in self.submaps.values())
+        levels: list[float] = []
+        for z in zs:
+            if not levels or z - levels[-1] > self.hcfg.level_tolerance:
+                levels.append(z)
+        for s in self.submaps.values():
+            s.floor_level = int(np.argmin([abs(s.floor_z - z) for z in levels])) if levels else 0
+
+    # ------------------------------------------------------------------ graph
+    def submap_graph(self) -> BuildingGraph:
+        """The building graph: one node per submap, one edge per opening / traversal."""
+        nodes = []
+        counts = np.bincount(self.owner(self.cache.mu), minlength=self._next_id) if self.cache.n else None
+        for sid in sorted(self.submaps):
+            sm = self.submaps[sid]
+            n = sm.gaussians.n if sm.gaussians is not None else (int(counts[sid]) if counts is not None else 0)
+            anchor = np.eye(4)
+            anchor[:3, 3] = sm.anchor_point
+            nodes.append(
+                SubmapNode(
+                    id=sid,
+                    bounds_min=tuple(float(v) for v in sm.lo),
+                    bounds_max=tuple(float(v) for v in sm.hi),  # type: ignore[arg-type]
+                    num_gaussians=n,
+                    anchor=anchor,
+                    floor_level=sm.floor_level,
+                    explored_area=sm.area,
+                    last_update_ns=sm.last_update_ns,
+                    active=sm.active,
+                )
+            )
+        edges = [dataclasses.replace(e) for _, e in sorted(self.edges.items())]
+        return BuildingGraph(nodes, edges, self.current)
+
+    def submaps_info(self) -> list[SubmapNode]:
+        """Nodes of the graph (what ``MappingPipeline.submaps`` publishes)."""
+        return self.submap_graph().nodes
+
+    # ------------------------------------------------------------------ queries
+    def _stores_for(
+        self, lo: np.ndarray, hi: np.ndarray, scope: Scope, decoded: dict[int, dict[str, np.ndarray]] | None = None
+    ) -> GaussianStore:
+        """One store with every Gaussian (of the scope) that can contribute inside [lo, hi].
+
+        ``decoded`` keeps decoded inactive submaps between calls of one streamed query.
+        """
+        m = self.hcfg.query_margin
+        parts: list[dict[str, np.ndarray]] = []
+
+        def take(arrays: dict[str, np.ndarray], sel: np.ndarray | None = None) -> None:
+            mu = arrays["mu"]
+            inside = np.all((mu >= lo - m) & (mu <= hi + m), axis=1)
+            if sel is not None:
+                inside &= sel
+            if inside.any():
+                parts.append({k: v[inside] for k, v in arrays.items()})
+
+        in_cache = scope in (None, "building", "local") or (isinstance(scope, int) and self._in_cache(scope))
+        if in_cache and self.cache.n:
+            sel = None
+            if isinstance(scope, int) and not isinstance(scope, bool):
+                sel = self.owner(self.cache.mu) == scope
+            take({k: getattr(self.cache, k) for k in FIELDS}, sel)
+        if scope != "local":
+            for sid, sm in self.submaps.items():
+                if sm.active or sm.gaussians is None or (isinstance(scope, int) and sid != scope):
+                    continue
+                if sm.touches(lo, hi, margin=m):
+                    if decoded is None:
+                        take(sm.gaussians.to_arrays())
+                    else:
+                        if sid not in decoded:
+                            decoded[sid] = sm.gaussians.to_arrays()
+                        take(decoded[sid])
+        if not parts:
+            return GaussianStore(self.cfg.hash_cell)
+        arrays = {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+        return GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
+
+    def _in_cache(self, sid: int) -> bool:
+        sm = self.submaps.get(sid)
+        return sm is not None and sm.active
+
+    def _check_scope(self, scope: Scope) -> None:
+        if scope in (None, "building", "local"):
+            return
+        if isinstance(scope, bool) or not isinstance(scope, (int, np.integer)) or int(scope) not in self.submaps:
+            raise InputError(f"scope: expected 'local', 'building' or a submap id, got {scope!r}")
+
+    def query(self, points: np.ndarray, *, scope: Scope = None) -> QueryResult:
+        """State, label, P_occ and label probability at (N, 3) points; visits only submaps near them."""
+        self._check_scope(scope)
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim == 1 and pts.shape[0] == 3:
+            pts = pts[None]
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InputError(f"points: expected (N, 3), got shape {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise InputError("points: contain NaN or inf")
+        if len(pts) == 0:
+            return query_points(self.cache, self.free, pts, self.cfg)
+        if scope in (None, "building"):
+            near = [s for s in self.submaps.values() if not s.active and self._any_inside(pts, s)]
+            if not near:
+                # Only the cache can contribute: query it in place, no copy.
+                return query_points(self.cache, self.free, pts, self.cfg)
+        store = self._stores_for(pts.min(axis=0), pts.max(axis=0), scope)
+        return self._with_free(query_points(store, None, pts, self.cfg), pts, scope)
+
+    def _with_free(self, r: QueryResult, pts: np.ndarray, scope: Scope) -> QueryResult:
+        """Set FREE where the free space of the scope (active cache and inactive submaps near) says so."""
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        free = np.zeros(len(pts), dtype=bool)
+        mc = self.cfg.free_min_count
+        if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
+            free |= self.free.is_free(pts, min_count=mc)
+        if scope != "local":
+            for sid, sm in self.submaps.items():
+                if sm.free is None or (isinstance(scope, int) and sid != scope):
+                    continue
+                if sm.touches(lo, hi, margin=self.hcfg.query_margin):
+                    free |= sm.free.is_free(pts, min_count=mc)
+        occ = r.state == STATE_OCCUPIED
+        r.state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
+        return r
+
+    def _any_inside(self, pts: np.ndarray, sm: Submap) -> bool:
+        m = self.hcfg.query_margin
+        if not sm.touches(pts.min(axis=0), pts.max(axis=0), margin=m):
+            return False
+        return bool(np.any(np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)))
+
+    def iter_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, scope: Scope = None
+    ) -> Iterator[tuple[np.ndarray, tuple[int, int, int], QueryResult]]:
+        """Stream a dense box submap by submap: (first cell index (3,), chunk shape, result) per chunk.
+
+        Chunks are the box cut to each submap's bounds (and to the cache's), so cells outside every
+        submap are never evaluated (they are UNKNOWN) and no global tensor is built.
+        """
+        self._check_scope(scope)
+        shape = box_shape(bbox_min, bbox_max, resolution)
+        bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
+        res = float(resolution)
+        decoded: dict[int, dict[str, np.ndarray]] = {}
+        for lo, hi in self._chunks(scope):
+            a = np.clip(np.floor((lo - bmin) / res).astype(int), 0, shape)
+            b = np.clip(np.ceil((hi - bmin) / res).astype(int), 0, shape)
+            if np.any(b <= a):
+                continue
+            c_lo = bmin + a * res
+            c_hi = bmin + b * res
+            store = self._stores_for(c_lo, c_hi, scope, decoded)
+            cshape, r = query_box(store, None, c_lo, c_hi, res, self.cfg)
+            r = self._with_free(r, box_centres(c_lo, cshape, res), scope)
+            yield a, tuple(int(v) for v in cshape), r  # type: ignore[misc]
+
+    def _chunks(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray]]:
+        out = []
+        for sid, sm in sorted(self.submaps.items()):
+            if scope == "local" and not sm.active:
+                continue
+            if isinstance(scope, int) and not isinstance(scope, bool) and sid != scope:
+                continue
+            out.append((np.asarray(sm.lo, float), np.asarray(sm.hi, float)))
+        if self.cache.n and scope in (None, "building", "local"):
+            unassigned = self.owner(self.cache.mu) == 0
+            if unassigned.any():
+                mu = self.cache.mu[unassigned].astype(np.float64)
+                m = self.hcfg.query_margin
+                out.append((mu.min(axis=0) - m, mu.max(axis=0) + m))
+        if not self.submaps and len(self.free):
+            ijk = decode_keys(self.free.arrays()["keys"])
+            out.append((ijk.min(axis=0) * self.free.voxel, (ijk.max(axis=0) + 1) * self.free.voxel))
+        return out
+
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, scope: Scope = None
+    ) -> tuple[tuple[int, int, int], QueryResult]:
+        """Dense query with the contract's layout (flat index (i*ny + j)*nz + k), assembled from chunks."""
+        shape = box_shape(bbox_min, bbox_max, resolution)
+        nx, ny, nz = shape
+        out = _empty_result(nx * ny * nz)
+        grids = [a.reshape(shape) for a in (out.state, out.label, out.p_occ, out.label_prob)]
+        for a, cshape, r in self.iter_box(bbox_min, bbox_max, resolution, scope=scope):
+            sl = tuple(slice(int(a[d]), int(a[d]) + cshape[d]) for d in range(3))
+            for g, v in zip(grids, (r.state, r.label, r.p_occ, r.label_prob)):
+                g[sl] = v.reshape(cshape)
+        return shape, out
+
+    # ------------------------------------------------------------------ persistence
+    def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """(header, arrays) for the map file: cache, compact submaps, free cache, graph, segmentation."""
+        arrays: dict[str, np.ndarray] = {f"hc_{k}": v for k, v in self.cache.arrays().items()}
+        arrays.update({f"hf_{k}": v for k, v in self.free.arrays().items()})
+        subs = []
+        for sid, sm in sorted(self.submaps.items()):
+            d = {
+                "id": sid, "lo": sm.lo.tolist(), "hi": sm.hi.tolist(), "floor_z": sm.floor_z, "area": sm.area,
+                "last_touch": sm.last_touch, "last_update_ns": sm.last_update_ns, "floor_level": sm.floor_level,
+                "created": sm.created, "num_gaussians": sm.num_gaussians, "active": sm.active,
+            }  # fmt: skip
+            if sm.gaussians is not None:
+                d["float16"] = sm.gaussians.float16
+                d["anchor"] = sm.gaussians.anchor.tolist()
+                for k, v in sm.gaussians.arrays().items():
+                    arrays[f"hs{sid}_{k}"] = v
+                arrays[f"hs{sid}_wall"] = sm.wall_ijk
+            if sm.free is not None:
+                for k, v in sm.free.to_arrays().items():
+                    arrays[f"hsf{sid}_{k}"] = v
+            subs.append(d)
+        arrays["h_region_keys"] = self.region_keys
+        arrays["h_region_ids"] = self.region_ids
+        arrays["h_seg_ids"] = self.seg_ids
+        if self.seg is not None:
+            arrays["h_owner"] = self.seg.owner
+            arrays["h_owner_origin"] = np.asarray(self.seg.origin, np.int64)
+        header = {
+            "submaps": subs,
+            "graph": self.submap_graph().to_dict(),
+            "edges": [e.to_dict() for _, e in sorted(self.edges.items())],
+            "seg_voxel": self.seg.voxel if self.seg is not None else self.free.voxel,
+            "frames": self.frames, "current": self.current, "cursor": self._cursor, "next_id": self._next_id,
+        }  # fmt: skip
+        return header, arrays
+
+    @classmethod
+    def from_state(cls, config: Any, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> HierarchicalMemory:
+        """Inverse of :meth:`state`; MapFormatError when parts are missing."""
+        mem = cls(config)
+        try:
+            mem.cache = GaussianStore.from_arrays({k: arrays[f"hc_{k}"] for k in FIELDS}, cell_size=mem.cfg.hash_cell)
+            mem.free = FreeSpaceCache.from_arrays(
+                {k: arrays[f"hf_{k}"] for k in ("keys", "counts", "masks")}, voxel=mem.cfg.free_voxel
+            )
+            for d in header["submaps"]:
+                sid = int(d["id"])
+                sm = Submap(
+                    sid, np.asarray(d["lo"], float), np.asarray(d["hi"], float), floor_z=float(d["floor_z"]),
+                    area=float(d["area"]), last_touch=int(d["last_touch"]), last_update_ns=int(d["last_update_ns"]),
+                    floor_level=int(d["floor_level"]), created=int(d["created"]), num_gaussians=int(d["num_gaussians"]),
+                )  # fmt: skip
+                if not d["active"]:
+                    g = {k: arrays[f"hs{sid}_{k}"] for k in FIELDS}
+                    sm.gaussians = CompactGaussians(g, anchor=np.asarray(d["anchor"]), float16=bool(d["float16"]))
+                    sm.wall_ijk = arrays[f"hs{sid}_wall"]
+                if f"hsf{sid}_keys" in arrays:
+                    sm.free = CompactFree(
+                        arrays[f"hsf{sid}_keys"],
+                        arrays[f"hsf{sid}_counts"],
+                        arrays[f"hsf{sid}_masks"],
+                        voxel=mem.cfg.free_voxel,
+                    )
+                mem.submaps[sid] = sm
+            mem.edges = {}
+            for e in header["edges"]:
+                ge = GraphEdge.from_dict(e)
+                mem.edges[(ge.from_id, ge.to_id)] = ge
+            mem.region_keys = np.asarray(arrays["h_region_keys"], np.int64)
+            mem.region_ids = np.asarray(arrays["h_region_ids"], np.int32)
+            mem.seg_ids = np.asarray(arrays["h_seg_ids"], np.int32)
+            if "h_owner" in arrays:
+                owner = arrays["h_owner"]
+                mem.seg = Segmentation(
+                    origin=np.asarray(arrays["h_owner_origin"], np.int64),
+                    voxel=float(header["seg_voxel"]),
+                    owner=owner,
+                    open_labels=np.zeros((0, 0, 0), np.int16),
+                )
+            mem.frames = int(header["frames"])
+            mem.current = int(header["current"])
+            mem._cursor = int(header["cursor"])
+            mem._next_id = int(header["next_id"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
+        return mem
+
+
+def _lap(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3

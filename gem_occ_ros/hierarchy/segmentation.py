@@ -1,0 +1,287 @@
+"""Room segmentation of the explored space from the map itself.
+
+Input: the voxels the free-space cache marks as crossed by free rays, and wall evidence (voxels holding an
+occupied memory Gaussian). On a voxel grid covering both:
+
+1. ``open`` = free and not wall. The horizontal distance of every voxel to the nearest wall voxel of its
+   own z-slice is computed (walls, door frames and tall furniture are what bounds free space sideways).
+2. Room cores = open voxels farther than ``door_width / 2`` from wall evidence: every opening narrower
+   than ``door_width`` (a door) is closed, wide free space (rooms, corridors) survives. Cores are the
+   6-connected components of that set; a core whose floor footprint is below ``min_room_area`` is dropped
+   (gaps between furniture), and its voxels are absorbed in step 3.
+3. Every open voxel takes the label of the core it reaches first by a breadth-first walk through open
+   voxels (geodesic, so the boundary between two rooms falls in their doorway), then every other voxel of
+   the grid (walls, unknown) the label of the nearest labelled voxel. Wall Gaussians thus belong to the
+   room they were seen from.
+4. Openings: pairs of 6-neighbouring open voxels with different labels; each label pair sharing at least
+   ``min_opening_voxels`` of them is an opening (a graph edge) located at their centroid. Two segments can
+   only touch through free space, so an edge never goes through a wall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+from scipy import ndimage
+
+__all__ = ["Opening", "SegmentInfo", "Segmentation", "decode_keys", "segment_rooms"]
+
+_OFF = 1 << 20
+_MASK21 = (1 << 21) - 1
+
+
+def decode_keys(keys: np.ndarray) -> np.ndarray:
+    """(M, 3) int64 cell indices of packed ``spatial_hash.cell_key`` keys (vectorized ``unpack_key``)."""
+    k = np.asarray(keys, dtype=np.int64)
+    return np.stack([((k >> 42) & _MASK21) - _OFF, ((k >> 21) & _MASK21) - _OFF, (k & _MASK21) - _OFF], axis=1)
+
+
+@dataclass
+class SegmentInfo:
+    """One segment (room candidate) of a segmentation.
+
+    Attributes:
+        label: Label in the segmentation grid (1..).
+        voxels: Open voxels it holds.
+        area: Floor footprint (m^2) of its open voxels.
+        floor_z: Lowest open voxel (m), the room's floor height.
+        lo: (3,) minimum corner of its open voxels (m).
+        hi: (3,) maximum corner.
+    """
+
+    label: int
+    voxels: int
+    area: float
+    floor_z: float
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+@dataclass
+class Opening:
+    """Free space shared by two segments: a doorway (or a stair opening)."""
+
+    labels: tuple[int, int]
+    voxels: int
+    center: np.ndarray
+
+
+@dataclass
+class Segmentation:
+    """Result of :func:`segment_rooms` on a voxel grid.
+
+    Attributes:
+        origin: (3,) int64 index of the grid's first voxel.
+        voxel: Voxel edge (m).
+        owner: Nearest-segment label of every voxel (0 where the grid has no segment at all).
+        open_labels: Label of every open voxel (0 elsewhere).
+        segments: Per label, its summary.
+        openings: Openings between segments.
+    """
+
+    origin: np.ndarray
+    voxel: float
+    owner: np.ndarray
+    open_labels: np.ndarray
+    segments: dict[int, SegmentInfo] = field(default_factory=dict)
+    openings: list[Opening] = field(default_factory=list)
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """Segment label (0 = none, outside the grid) of each (N, 3) point."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        idx = np.floor(pts / self.voxel).astype(np.int64) - self.origin
+        shape = np.asarray(self.owner.shape)
+        inside = np.all((idx >= 0) & (idx < shape), axis=1)
+        out = np.zeros(len(pts), dtype=np.int32)
+        i = idx[inside]
+        out[inside] = self.owner[i[:, 0], i[:, 1], i[:, 2]]
+        return out
+
+    def open_voxels(self) -> tuple[np.ndarray, np.ndarray]:
+        """(flat keys of the labelled open voxels in world indices (M, 3) int64, their labels (M,))."""
+        ijk = np.argwhere(self.open_labels > 0)
+        return ijk + self.origin, self.open_labels[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+
+    def memory_bytes(self) -> int:
+        return int(self.owner.nbytes + self.open_labels.nbytes)
+
+
+@nb.njit(cache=True)
+def _bfs(labels: np.ndarray, passable: np.ndarray) -> None:
+    """Multi-source breadth-first label growth, 6-connected, through ``passable`` voxels (in place)."""
+    nx, ny, nz = labels.shape
+    n = nx * ny * nz
+    flat = labels.reshape(n)
+    pas = passable.reshape(n)
+    queue = np.empty(n, dtype=np.int64)
+    head = 0
+    tail = 0
+    for i in range(n):
+        if flat[i] > 0:
+            queue[tail] = i
+            tail += 1
+    syz = ny * nz
+    while head < tail:
+        c = queue[head]
+        head += 1
+        lab = flat[c]
+        x = c // syz
+        y = (c // nz) % ny
+        z = c % nz
+        for d in range(6):
+            if d == 0:
+                if x == 0:
+                    continue
+                q = c - syz
+            elif d == 1:
+                if x == nx - 1:
+                    continue
+                q = c + syz
+            elif d == 2:
+                if y == 0:
+                    continue
+                q = c - nz
+            elif d == 3:
+                if y == ny - 1:
+                    continue
+                q = c + nz
+            elif d == 4:
+                if z == 0:
+                    continue
+                q = c - 1
+            else:
+                if z == nz - 1:
+                    continue
+                q = c + 1
+            if flat[q] == 0 and pas[q]:
+                flat[q] = lab
+                queue[tail] = q
+                tail += 1
+
+
+def _footprint_areas(lab: np.ndarray, n_lab: int, voxel: float) -> np.ndarray:
+    ijk = np.argwhere(lab > 0)
+    if len(ijk) == 0:
+        return np.zeros(n_lab + 1)
+    ls = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]].astype(np.int64)
+    _, ny, _ = lab.shape
+    cols = np.unique((ls * lab.shape[0] + ijk[:, 0]) * ny + ijk[:, 1])
+    per = np.bincount(cols // (lab.shape[0] * ny), minlength=n_lab + 1)
+    return per.astype(np.float64) * voxel * voxel
+
+
+def segment_rooms(
+    free_ijk: np.ndarray,
+    wall_ijk: np.ndarray,
+    *,
+    voxel: float,
+    door_width: float,
+    min_room_area: float,
+    min_opening_voxels: int = 4,
+) -> Segmentation | None:
+    """Segment free space into rooms (rule in the module docstring); None when there is no free space.
+
+    Args:
+        free_ijk: (F, 3) int indices of voxels crossed by free rays.
+        wall_ijk: (W, 3) int indices of voxels with wall evidence.
+        voxel: Voxel edge (m).
+        door_width: Openings narrower than this (m) separate rooms.
+        min_room_area: Smallest core footprint (m^2) that makes a room.
+        min_opening_voxels: Shared open voxels needed for an opening.
+    """
+    free_ijk = np.asarray(free_ijk, dtype=np.int64).reshape(-1, 3)
+    wall_ijk = np.asarray(wall_ijk, dtype=np.int64).reshape(-1, 3)
+    if len(free_ijk) == 0:
+        return None
+    allv = np.concatenate([free_ijk, wall_ijk])
+    # One voxel of margin so the walk and the shifts never wrap.
+    origin = allv.min(axis=0) - 1
+    shape = tuple(int(v) for v in allv.max(axis=0) - origin + 2)
+    free = np.zeros(shape, dtype=bool)
+    wall = np.zeros(shape, dtype=bool)
+    f = free_ijk - origin
+    free[f[:, 0], f[:, 1], f[:, 2]] = True
+    if len(wall_ijk):
+        w = wall_ijk - origin
+        wall[w[:, 0], w[:, 1], w[:, 2]] = True
+    open_ = free & ~wall
+
+    # Horizontal distance to wall evidence: a huge z sampling keeps the nearest wall in the voxel's own slice.
+    if wall.any():
+        dist = ndimage.distance_transform_edt(~wall, sampling=(1.0, 1.0, 1e4)) * voxel
+    else:
+        dist = np.full(shape, np.inf)
+    core = open_ & (dist > 0.5 * door_width)
+    lab, n_lab = ndimage.label(core, structure=ndimage.generate_binary_structure(3, 1))
+    lab = lab.astype(np.int32)
+    if n_lab:
+        areas = _footprint_areas(lab, n_lab, voxel)
+        small = np.flatnonzero(areas < min_room_area)
+        keep = np.ones(n_lab + 1, dtype=bool)
+        keep[small] = False
+        keep[0] = False
+        relabel = np.zeros(n_lab + 1, dtype=np.int32)
+        relabel[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        lab = relabel[lab]
+        n_lab = int(keep.sum())
+    if n_lab == 0:
+        # Nothing room-sized yet (a first frame in a small space): all open space is one room.
+        lab = open_.astype(np.int32)
+        n_lab = 1 if open_.any() else 0
+        if n_lab == 0:
+            return None
+    _bfs(lab, open_)
+    open_labels = np.where(open_, lab, 0).astype(np.int32)
+    owner = lab.copy()
+    _bfs(owner, np.ones(shape, dtype=bool))
+
+    seg = Segmentation(origin=origin, voxel=float(voxel), owner=owner, open_labels=open_labels)
+    ijk = np.argwhere(open_labels > 0)
+    ls = open_labels[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+    areas = _footprint_areas(open_labels, n_lab, voxel)
+    counts = np.bincount(ls, minlength=n_lab + 1)
+    for label in range(1, n_lab + 1):
+        sel = ijk[ls == label]
+        if len(sel) == 0:
+            continue
+        lo = (sel.min(axis=0) + origin) * voxel
+        hi = (sel.max(axis=0) + origin + 1) * voxel
+        seg.segments[label] = SegmentInfo(label, int(counts[label]), float(areas[label]), float(lo[2]), lo, hi)
+    seg.openings = _openings(open_labels, origin, voxel, min_opening_voxels)
+    return seg
+
+
+def _openings(open_labels: np.ndarray, origin: np.ndarray, voxel: float, min_voxels: int) -> list[Opening]:
+    pairs = []
+    cents = []
+    for axis in range(3):
+        a = np.moveaxis(open_labels, axis, 0)
+        la, lb = a[:-1], a[1:]
+        m = (la > 0) & (lb > 0) & (la != lb)
+        if not m.any():
+            continue
+        idx = np.argwhere(m)
+        x = la[m].astype(np.int64)
+        y = lb[m].astype(np.int64)
+        pairs.append(np.stack([np.minimum(x, y), np.maximum(x, y)], axis=1))
+        # Back to (i, j, k) order; the centre of the shared face is half a voxel along the axis.
+        order = [axis] + [d for d in range(3) if d != axis]
+        ijk = idx[:, [order.index(d) for d in range(3)]].astype(np.float64)
+        ijk[:, axis] += 0.5
+        cents.append(ijk)
+    if not pairs:
+        return []
+    p = np.concatenate(pairs)
+    c = np.concatenate(cents)
+    uniq, inv, cnt = np.unique(p[:, 0] << 32 | p[:, 1], return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    sums = np.stack([np.bincount(inv, weights=c[:, d], minlength=len(uniq)) for d in range(3)], axis=1)
+    out = []
+    for u in range(len(uniq)):
+        if cnt[u] < min_voxels:
+            continue
+        centre = (sums[u] / cnt[u] + origin + 0.5) * voxel
+        out.append(Opening((int(uniq[u] >> 32), int(uniq[u] & 0xFFFFFFFF)), int(cnt[u]), centre))
+    return out

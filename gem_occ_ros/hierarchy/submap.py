@@ -1,0 +1,70 @@
+"""One room-level submap: its Gaussians at rest (when inactive), bounds and bookkeeping."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+
+__all__ = ["Submap"]
+
+
+@dataclass
+class Submap:
+    """A submap of the hierarchical memory.
+
+    While active its Gaussians live in the local cache (``gaussians`` is None); while inactive they are
+    held compactly in ``gaussians`` (in RAM or offloaded to disk).
+
+    Attributes:
+        id: Stable id.
+        lo: (3,) minimum corner of its free space and Gaussians (m).
+        hi: (3,) maximum corner.
+        floor_z: Floor height (m) of its free space.
+        area: Floor footprint (m^2) of its observed free space.
+        gaussians: Compact Gaussians when inactive, None when in the cache.
+        free: Its free-space voxels when inactive (None while they are in the active free cache).
+        wall_ijk: (W, 3) segmentation voxels with its wall evidence, kept while inactive.
+        num_gaussians: Gaussians it holds (updated on (de)activation and re-segmentation).
+        last_touch: Observation index of the last evidence in it.
+        last_update_ns: Stamp (ns) of that evidence.
+        floor_level: Storey index.
+        created: Observation index it was created at.
+    """
+
+    id: int
+    lo: np.ndarray
+    hi: np.ndarray
+    floor_z: float = 0.0
+    area: float = 0.0
+    gaussians: CompactGaussians | None = None
+    free: CompactFree | None = None
+    wall_ijk: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
+    num_gaussians: int = 0
+    last_touch: int = 0
+    last_update_ns: int = 0
+    floor_level: int = 0
+    created: int = 0
+
+    @property
+    def active(self) -> bool:
+        return self.gaussians is None
+
+    @property
+    def anchor_point(self) -> np.ndarray:
+        """Centre of the submap's floor (origin of its compact centres and of its anchor pose)."""
+        c = 0.5 * (np.asarray(self.lo, float) + np.asarray(self.hi, float))
+        c[2] = self.floor_z
+        return c
+
+    def touches(self, lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.0) -> bool:
+        """Whether the box [lo, hi] meets the submap's bounds grown by ``margin``."""
+        return bool(np.all(np.asarray(lo) <= self.hi + margin) and np.all(np.asarray(hi) >= self.lo - margin))
+
+    def memory_bytes(self) -> int:
+        """RAM held by its compact Gaussians, free voxels and wall voxels."""
+        g = self.gaussians.memory_bytes() if self.gaussians is not None else 0
+        f = self.free.memory_bytes() if self.free is not None else 0
+        return int(g + f + self.wall_ijk.nbytes)
