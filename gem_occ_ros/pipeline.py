@@ -556,8 +556,9 @@ class MappingPipeline:
         return lo, hi
 
     def _submap_box(self) -> tuple[np.ndarray, np.ndarray] | None:
-        for s in self.submaps():
-            if s.active:
+        submaps, _, active = self.submap_graph()
+        for s in sorted(submaps, key=lambda s: s.id != active):  # the camera's submap first
+            if s.id == active or getattr(s, "active", False):
                 return np.asarray(s.bounds_min, float), np.asarray(s.bounds_max, float)
         return None
 
@@ -576,36 +577,39 @@ class MappingPipeline:
         xyz = lo + (np.stack([i, j, k], axis=1) + 0.5) * res
         return xyz.astype(np.float32), r.label[occ].astype(np.uint8), r.p_occ[occ].astype(np.float32)
 
-    def submaps(self) -> list[SubmapInfo]:
-        """Submaps of the hierarchy; until it exists, one submap spanning the map."""
-        with self.map_lock:
-            m = self._mapper
-            fn = getattr(m, "submaps", None)
+    def _hierarchy_graph(self) -> Any:
+        """The hierarchy's BuildingGraph (nodes, edges, active_submap) when the mapper has one, else None."""
+        m = self._mapper
+        for obj in (m, getattr(m, "hierarchy", None), getattr(m, "memory", None)):
+            fn = getattr(obj, "submap_graph", None)
             if callable(fn):
-                return list(fn())
-            n = int(getattr(m, "num_gaussians", 0))
+                return fn()
+        return None
+
+    def submaps(self) -> list[Any]:
+        """Submaps of the hierarchy; without one, a single submap spanning the map."""
+        return self.submap_graph()[0]
+
+    def submap_graph(self) -> tuple[list[Any], list[Any], int]:
+        """(submaps, edges, active submap id) of the building graph; one submap until the hierarchy has more."""
+        with self.map_lock:
+            graph = self._hierarchy_graph()
+            n = int(getattr(self._mapper, "num_gaussians", 0))
+        if graph is not None and list(graph.nodes):
+            return list(graph.nodes), list(graph.edges), int(getattr(graph, "active_submap", 0))
         b = self.map_bounds()
         lo, hi = b if b is not None else (np.zeros(3), np.zeros(3))
         anchor = np.eye(4)
         anchor[:3, 3] = 0.5 * (lo + hi)
-        return [
-            SubmapInfo(
-                id=0,
-                bounds_min=tuple(float(v) for v in lo),
-                bounds_max=tuple(float(v) for v in hi),
-                num_gaussians=n,
-                anchor=anchor,
-                last_update_ns=self.last_stamp_ns,
-            )
-        ]
-
-    def submap_graph(self) -> tuple[list[Any], list[Any]]:
-        """(submaps, edges) of the building graph; edges come from the hierarchy when it has them."""
-        submaps = self.submaps()
-        with self.map_lock:
-            fn = getattr(self._mapper, "submap_edges", None)
-            edges = list(fn()) if callable(fn) else []
-        return submaps, edges
+        single = SubmapInfo(
+            id=0,
+            bounds_min=tuple(float(v) for v in lo),
+            bounds_max=tuple(float(v) for v in hi),
+            num_gaussians=n,
+            anchor=anchor,
+            last_update_ns=self.last_stamp_ns,
+        )
+        return [single], [], 0
 
     def save(self, path: str | Path) -> None:
         """Save the map (consistent: no integrate runs while writing)."""

@@ -281,3 +281,21 @@ def test_real_mapper_replay_is_deterministic_and_matches_ground_truth():
     rb = b.query(surf)
     np.testing.assert_array_equal(r.state, rb.state)
     np.testing.assert_array_equal(r.p_occ, rb.p_occ)
+
+
+def test_submap_graph_single_submap_then_the_hierarchy_graph():
+    from types import SimpleNamespace
+
+    fake = FakeMapper()
+    p = MappingPipeline(config(), mapper=fake, realtime=False)
+    submaps, edges, active = p.submap_graph()
+    assert [s.id for s in submaps] == [0] and edges == [] and active == 0
+    node = SimpleNamespace(id=3, bounds_min=(0, 0, 0), bounds_max=(1, 2, 3), num_gaussians=5, active=True)
+    edge = SimpleNamespace(from_id=3, to_id=4, doorway=(1, 1, 0), traversals=2)
+    fake.submap_graph = lambda: SimpleNamespace(nodes=[node], edges=[edge], active_submap=3)
+    submaps, edges, active = p.submap_graph()
+    assert submaps == [node] and edges == [edge] and active == 3
+    p.config.node.publish_scope = "submap"
+    lo, hi = p.publish_box()
+    np.testing.assert_allclose(lo, [-0.05, -0.05, -0.05])
+    np.testing.assert_allclose(hi, [1.05, 2.05, 3.05])

@@ -20,8 +20,13 @@ def _point(v: Sequence[float]) -> Point:
     return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def submap_graph_msg(submaps: Sequence[Any], edges: Sequence[Any], *, frame_id: str, stamp) -> SubmapGraph:
-    """SubmapGraph from objects with the Submap field names (``anchor`` a 4x4, ``last_update_ns`` an int)."""
+def submap_graph_msg(
+    submaps: Sequence[Any], edges: Sequence[Any], *, active: int | None = None, frame_id: str, stamp
+) -> SubmapGraph:
+    """SubmapGraph from objects with the Submap field names (``anchor`` a 4x4, ``last_update_ns`` an int).
+
+    ``active`` is the submap the camera is in (default: the last submap flagged active).
+    """
     msg = SubmapGraph()
     msg.header.frame_id = frame_id
     msg.header.stamp = stamp
@@ -36,8 +41,10 @@ def submap_graph_msg(submaps: Sequence[Any], edges: Sequence[Any], *, frame_id: 
         m.last_update = ma.ns_to_stamp(int(getattr(s, "last_update_ns", 0)))
         m.active = bool(getattr(s, "active", False))
         msg.submaps.append(m)
-        if m.active:
+        if m.active and active is None:
             msg.active_submap = m.id
+    if active is not None:
+        msg.active_submap = int(active)
     for e in edges:
         msg.edges.append(
             SubmapEdge(

@@ -170,8 +170,8 @@ class GemOccNode(Node):
         cfg, stamp = self.config, self._stamp()
         xyz, labels, p_occ = self.pipeline.occupied_voxels()
         self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
-        submaps, edges = self.pipeline.submap_graph()
-        graph = submap_graph_msg(submaps, edges, frame_id=cfg.map_frame, stamp=stamp)
+        submaps, edges, active = self.pipeline.submap_graph()
+        graph = submap_graph_msg(submaps, edges, active=active, frame_id=cfg.map_frame, stamp=stamp)
         self.graph_pub.publish(graph)
         self.markers_pub.publish(graph_markers(graph))
 
