@@ -17,7 +17,14 @@ from gem_occ_ros.data.targets import classify_voxels
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import CLASS_NAMES, IGNORE, NUM_CLASSES, STATE_OCCUPIED
 
-__all__ = ["OccupancyMetrics", "evaluate_query", "observed_mask", "occupancy_metrics"]
+__all__ = [
+    "OccupancyMetrics",
+    "evaluate_map",
+    "evaluate_query",
+    "observed_mask",
+    "occupancy_metrics",
+    "sequence_observed_mask",
+]
 
 
 @dataclass
@@ -165,4 +172,67 @@ def observed_mask(grid: GridSpec, views, *, tau: float | None = None, max_depth:
         sub = GridSpec.make(o + lo * vs, vs, hi - lo)
         cls = classify_voxels(sub, [(K, T, depth)], tau=tau)
         out[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] |= cls > 0
+    return out
+
+
+def sequence_observed_mask(sequence, grid: GridSpec, *, stride: int = 1, tau: float | None = None) -> np.ndarray:
+    """Voxels of ``grid`` observed by a :class:`~gem_occ_ros.data.sequence.HIOccSequence` (every ``stride``-th
+    viewpoint, all sub-cameras), from its stored depth."""
+    views = []
+    for vp in sequence.viewpoints(targets=False):
+        if vp.index % stride:
+            continue
+        group = vp.observation if hasattr(vp.observation, "observations") else [vp.observation]
+        views.extend((o.K, o.T_world_cam, o.depth) for o in group if o.depth is not None)
+    return observed_mask(grid, views, tau=tau)
+
+
+def evaluate_map(mapper, gt, *, known: np.ndarray | None = None, max_cells: int = 8_000_000) -> dict:
+    """IoU / mIoU of a map against scene GT (a :class:`~gem_occ_ros.data.grid.SceneGT`).
+
+    Args:
+        mapper: Object with ``query_box(lo, hi, resolution) -> (shape, QueryResult)`` (the Mapper).
+        gt: Scene ground truth; it is majority-vote downsampled by 2x steps while above ``max_cells``.
+        known: Voxels observed by the sequence on ``gt``'s grid (see :func:`sequence_observed_mask`);
+            None restricts to voxels the map does not report unknown.
+        max_cells: Evaluation grid size bound.
+
+    Returns:
+        ``{"iou", "miou", "per_class", "precision", "recall", "voxels", "observed_fraction", "voxel_size",
+        "restricted_to", "source"}``.
+    """
+    factor = 1
+    while np.prod(np.ceil(np.asarray(gt.labels.shape) / factor)) > max_cells:
+        factor *= 2
+    if factor > 1:
+        gt = gt.downsample(factor)
+        if known is not None:
+            k = np.pad(known, [(0, (-s) % factor) for s in known.shape])
+            cx, cy, cz = (s // factor for s in k.shape)
+            known = k.reshape(cx, factor, cy, factor, cz, factor).any(axis=(1, 3, 5))
+    grid = gt.grid
+    lo = grid.origin_array
+    shape, res = mapper.query_box(lo, lo + grid.extent, grid.voxel_size)
+    shape = tuple(int(s) for s in shape)
+    common = tuple(min(a, b) for a, b in zip(shape, grid.shape))
+    st = res.state.reshape(shape)[: common[0], : common[1], : common[2]]
+    lab = res.label.reshape(shape)[: common[0], : common[1], : common[2]]
+    labels = gt.labels[: common[0], : common[1], : common[2]]
+    if known is None:
+        k = st != 0
+        restricted = "map-known"
+    else:
+        k = known[: common[0], : common[1], : common[2]]
+        restricted = "sequence-observed"
+    m = occupancy_metrics(st, lab, labels, known=k)
+    occ = (labels >= 1) & (labels <= NUM_CLASSES)
+    out = m.to_dict()
+    out.update(
+        {
+            "observed_fraction": float(np.sum(occ & k & (st != 0)) / max(1, np.sum(occ & k))),
+            "voxel_size": grid.voxel_size,
+            "restricted_to": restricted,
+            "source": __name__,
+        }
+    )
     return out

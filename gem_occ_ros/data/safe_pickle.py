@@ -31,6 +31,7 @@ __all__ = ["OccScanNetFrame", "RestrictedUnpickler", "load_pickle", "read_occsca
 
 _ALLOWED: frozenset[tuple[str, str]] = frozenset(
     {
+        ("_codecs", "encode"),  # protocol 2 spells bytes as encode(str, "latin1")
         ("builtins", "set"),
         ("builtins", "frozenset"),
         ("builtins", "complex"),
@@ -55,6 +56,7 @@ class RestrictedUnpickler(pickle.Unpickler):
     """An unpickler that resolves only numpy array machinery and plain containers."""
 
     def find_class(self, module: str, name: str):
+        module = "builtins" if module == "__builtin__" else module  # protocol <= 2 spells it the Python 2 way
         if (module, name) in _ALLOWED or module.startswith(_ALLOWED_MODULE_PREFIX):
             return super().find_class(module, name)
         raise DataError(
