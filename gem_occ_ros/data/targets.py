@@ -4,9 +4,10 @@ A target is the scene's semantic voxels cropped to a local metric volume around 
 filtered by visual evidence: voxels are projected into the viewpoint's camera(s) (frustum filter) and
 compared with the depth at that pixel (depth consistency; over all sub-cameras of a panorama this is the
 first-hit visibility test). Voxels in front of the observed surface are *free*, voxels within ``tau`` of
-it are *surface* (their GT label is kept), everything else (outside every frustum, invalid depth, behind
-the first surface) is *unknown*. Only occupied voxels are stored sparsely as ``[i, j, k, l]``; free and
-unknown follow from the stored visibility and validity masks.
+it are *surface* (their GT label is kept; the nearest depth of the 4 pixels around the projection is
+used as well, so a voxel next to an occluding edge is never let through), everything else (outside
+every frustum, invalid depth, behind the first surface) is *unknown*. Only occupied voxels are stored
+sparsely as ``[i, j, k, l]``; free and unknown follow from the stored visibility and validity masks.
 """
 
 from __future__ import annotations
@@ -119,10 +120,20 @@ def _classify(origin, vs, shape, Ks, Tcws, depths, sizes, tau, out):  # pragma: 
                     d = depths[v, wi, ui]
                     if not (d > 0.0) or not np.isfinite(d):
                         continue
-                    if zc < d - tau:
+                    # The exact ray to the centre passes between the 4 surrounding pixel rays: take the
+                    # nearest of their depths, so occluding edges never let a hidden voxel through.
+                    u0 = min(max(int(np.floor(u)), 0), sizes[v, 0] - 1)
+                    w0 = min(max(int(np.floor(w)), 0), sizes[v, 1] - 1)
+                    u1 = min(u0 + 1, sizes[v, 0] - 1)
+                    w1 = min(w0 + 1, sizes[v, 1] - 1)
+                    dmin = d
+                    for dd in (depths[v, w0, u0], depths[v, w0, u1], depths[v, w1, u0], depths[v, w1, u1]):
+                        if dd > 0.0 and dd < dmin:
+                            dmin = dd
+                    if zc < dmin - tau:
                         if best < 1:
                             best = 1
-                    elif zc <= d + tau:
+                    elif zc <= d + tau and zc <= dmin + tau:
                         best = 2
                         break
                 out[i, j, k] = best

@@ -33,8 +33,7 @@ def test_targets_hold_no_voxel_behind_the_first_hit(room_seq):
         dist = np.linalg.norm(ray, axis=1)
         behind = dist * (1.0 - np.minimum(hit_t, 1.0))  # how far the voxel centre lies past the first hit
         tol = default_tau(t.grid.voxel_size) + t.grid.voxel_size
-        # Exact rays to voxel centres differ from pixel-centre rays at occluding edges: allow 1 %.
-        assert np.mean(behind <= tol) >= 0.99, np.mean(behind <= tol)
+        assert np.mean(behind <= tol) >= 0.999, np.mean(behind <= tol)
         # And never more than a voxel or two past the camera's own depth at that pixel.
         Tcw = np.linalg.inv(o.T_world_cam)
         pc = centres @ Tcw[:3, :3].T + Tcw[:3, 3]
