@@ -94,7 +94,7 @@ gem_occ:
       publish_scope: local         # local | submap | map
       publish_resolution: 0.05     # m
       local_radius: 4.0            # m half-width of the local scope around the camera
-      max_publish_cells: 4000000
+      max_publish_cells: 1000000
       diagnostics_period: 1.0      # s
       warn_period: 5.0             # s between repeats of one warning
       max_query_cells: 4000000     # query_occupancy refuses larger requests

@@ -83,7 +83,7 @@ class NodeConfig(ConfigSection):
     publish_resolution: float = param(0.05, "Voxel size (m) of gem_occ/occupied_voxels", min=0.005, max=2.0)
     local_radius: float = param(4.0, "Half-width (m) of the local publish box around the camera", min=0.1, max=100.0)
     max_publish_cells: int = param(
-        4_000_000, "Grid cells a published cloud may sample; a larger scope is cropped around the camera", min=1
+        1_000_000, "Grid cells a published cloud may sample; a larger scope is cropped around the camera", min=1
     )
     diagnostics_period: float = param(1.0, "Period (s) of /diagnostics", min=0.1, max=3600.0)
     warn_period: float = param(5.0, "The same warning is logged at most once per this many seconds", min=0.0)

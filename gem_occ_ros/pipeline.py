@@ -569,6 +569,20 @@ class MappingPipeline:
             return np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.float32)
         lo, hi = box
         res = self.config.node.publish_resolution
+        with self.map_lock:
+            mu = getattr(getattr(self._mapper, "store", None), "mu", None)
+            mu = None if mu is None else np.array(mu, dtype=np.float64)
+        if mu is not None:
+            # Sparse: occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so query only the cells
+            # of the Gaussian centres in the scope instead of the dense box (1e4 points instead of 1e6 cells).
+            mu = mu[np.all((mu >= lo) & (mu < hi), axis=1)]
+            keys = np.unique(np.floor((mu - lo) / res).astype(np.int64), axis=0)
+            centres = lo + (keys + 0.5) * res
+            r = self.query(centres) if len(centres) else None
+            if r is None:
+                return np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.float32)
+            occ = np.flatnonzero(r.state == STATE_OCCUPIED)
+            return centres[occ].astype(np.float32), r.label[occ].astype(np.uint8), r.p_occ[occ].astype(np.float32)
         shape, r = self.query_box(lo, hi, res)
         occ = np.flatnonzero(r.state == STATE_OCCUPIED)
         _, ny, nz = shape

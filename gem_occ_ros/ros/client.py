@@ -68,6 +68,7 @@ class GemOccClient:
         self.reset_client = self.node.create_client(Trigger, "gem_occ/reset")
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
+        self.spin_error: Exception | None = None
         self._spin = threading.Thread(target=self._spin_loop, daemon=True)
         self._running = True
         self._spin.start()
@@ -76,8 +77,13 @@ class GemOccClient:
         while self._running:
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # context shut down under us: stop quietly
-                return
+            except Exception as exc:
+                if not self._running or not self.executor.context.ok():
+                    return  # shutting down
+                import traceback
+
+                traceback.print_exc()
+                self.spin_error = exc
 
     def close(self) -> None:
         """Stop spinning and destroy the node."""

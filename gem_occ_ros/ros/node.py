@@ -79,6 +79,7 @@ class GemOccNode(Node):
         self._inputs = MutuallyExclusiveCallbackGroup()
         self._srv_group = MutuallyExclusiveCallbackGroup()
         self._out_group = MutuallyExclusiveCallbackGroup()
+        self._diag_group = MutuallyExclusiveCallbackGroup()  # never starved by a slow cloud
 
         qos = input_qos(nc)
         for cam in cfg.cameras:
@@ -106,7 +107,7 @@ class GemOccNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if cfg.publish_rate > 0:
             self.create_timer(1.0 / cfg.publish_rate, self._guard(self.publish_map), callback_group=self._out_group)
-        self.create_timer(nc.diagnostics_period, self._guard(self.publish_diagnostics), callback_group=self._out_group)
+        self.create_timer(nc.diagnostics_period, self._guard(self.publish_diagnostics), callback_group=self._diag_group)
         if nc.autosave_period > 0:
             self.create_timer(nc.autosave_period, self._guard(self._autosave_tick), callback_group=self._out_group)
 
