@@ -65,7 +65,7 @@ def main(args: argparse.Namespace) -> int:
         "data": [str(Path(d)) for d in args.data],
         "val": [str(Path(d)) for d in args.val],
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "torch": torch.__version__,
+        "torch": str(torch.__version__),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "threads": args.threads,
     }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,9 @@ def save_weights(path: str | Path, net: LocalNet, *, meta: dict[str, Any]) -> Pa
     """Write ``net`` and ``meta`` (plain JSON-like values) as a weights file; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    # Plain JSON types only: anything else (e.g. torch's TorchVersion string) would make the file
+    # unreadable by the safe loader (weights_only=True).
+    meta = json.loads(json.dumps(meta, default=str))
     blob = {
         "format": FORMAT,
         "version": VERSION,

@@ -12,7 +12,7 @@ from gem_occ_ros.errors import WeightsError
 from gem_occ_ros.labels import NUM_CLASSES
 from gem_occ_ros.predictor import PredictorConfig, get_predictor
 from gem_occ_ros.predictor.network import NUM_OUT, LocalNet, NetSpec
-from gem_occ_ros.predictor.weights import VERSION, save_weights
+from gem_occ_ros.predictor.weights import VERSION, load_weights, save_weights
 from gem_occ_ros.types import Observation
 
 
@@ -121,3 +121,10 @@ def test_missing_input_size(tmp_path: Path) -> None:
     path = save_weights(tmp_path / "nometa.pt", LocalNet(NetSpec(widths=(8, 8, 8, 8, 8))), meta={})
     with pytest.raises(WeightsError, match=r"nometa\.pt.*input_size"):
         get_predictor(PredictorConfig(mode="rgbd", weights=str(path)))
+
+
+def test_metadata_is_stored_as_plain_values(tmp_path: Path) -> None:
+    meta = {"input_size": [64, 48], "torch": torch.__version__, "path": tmp_path}
+    path = save_weights(tmp_path / "m.pt", LocalNet(NetSpec(widths=(8, 8, 8, 8, 8))), meta=meta)
+    _, got = load_weights(path)
+    assert got["torch"] == str(torch.__version__) and got["path"] == str(tmp_path)
