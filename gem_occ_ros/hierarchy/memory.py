@@ -33,11 +33,12 @@ from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.maintenance import maintain
-from gem_occ_ros.core.query import box_centres, box_shape, query_box, query_points
+from gem_occ_ros.core.query import box_shape, query_box, query_points
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
+from gem_occ_ros.hierarchy.rasterize import rasterize_free
 from gem_occ_ros.hierarchy.segmentation import Segmentation, decode_keys, segment_rooms
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
@@ -99,6 +100,7 @@ class HierarchicalMemory:
         self._cursor = 0
         self._next_id = 1
         self._last_cam: np.ndarray | None = None
+        self._free_lo, self._free_hi = np.full(3, np.inf), np.full(3, -np.inf)
         self.events: list[tuple[str, int, tuple[int, ...]]] = []
 
     @property
@@ -180,8 +182,13 @@ class HierarchicalMemory:
             for ev in evidences:
                 free_space_beta(self.cache, ev, cfg, beta=beta)
             st.free_updated = apply_free_beta(self.cache, beta, cfg)
-        for ev in evidences:
+        for ev, b in zip(evidences, batches):
             st.free_rays += self.free.integrate(ev, cfg)
+            # Bounds of what the active free cache may hold (rays end at the hits).
+            cam = np.asarray(ev.T_world_cam, float)[:3, 3]
+            pts = np.vstack([cam[None], b.mu]) if len(b) else cam[None]
+            self._free_lo = np.minimum(self._free_lo, pts.min(axis=0) - self.free.voxel)
+            self._free_hi = np.maximum(self._free_hi, pts.max(axis=0) + self.free.voxel)
         ms["free_space"] = _lap(t)
 
         t = time.perf_counter()
@@ -262,6 +269,8 @@ class HierarchicalMemory:
             self.cache.append(**sm.gaussians.to_arrays())
         if sm.free is not None and len(sm.free):
             self.free.extend(FreeSpaceCache.from_arrays(sm.free.to_arrays(), voxel=self.free.voxel))
+            self._free_lo = np.minimum(self._free_lo, sm.lo - self.free.voxel)
+            self._free_hi = np.maximum(self._free_hi, sm.hi + self.free.voxel)
         sm.gaussians = None
         sm.free = None
         sm.wall_ijk = np.zeros((0, 3), np.int32)
@@ -302,8 +311,20 @@ class HierarchicalMemory:
             masks = np.zeros(len(u), np.int64)
             np.bitwise_or.at(masks, inv, cat["masks"])
             sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
+            ijk = decode_keys(u)
+            sm.lo = np.minimum(sm.lo, ijk.min(axis=0) * self.free.voxel)
+            sm.hi = np.maximum(sm.hi, (ijk.max(axis=0) + 1) * self.free.voxel)
         keep = ~out
         self.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=self.free.voxel)
+        self._reset_free_bounds(fa["keys"][keep])
+
+    def _reset_free_bounds(self, keys: np.ndarray) -> None:
+        if len(keys):
+            ijk = decode_keys(keys)
+            self._free_lo = ijk.min(axis=0) * self.free.voxel
+            self._free_hi = (ijk.max(axis=0) + 1) * self.free.voxel
+        else:
+            self._free_lo, self._free_hi = np.full(3, np.inf), np.full(3, -np.inf)
 
     def _store_inactive(self, sm: Submap, sub: GaussianStore) -> None:
         b = sub.bounds(sigmas=self.cfg.query_cutoff)
@@ -670,7 +691,10 @@ class HierarchicalMemory:
                 if sm.free is None or (isinstance(scope, int) and sid != scope):
                     continue
                 if sm.touches(lo, hi, margin=self.hcfg.query_margin):
-                    free |= sm.free.is_free(pts, min_count=mc)
+                    m = self.hcfg.query_margin
+                    near = np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)
+                    if near.any():
+                        free[near] |= sm.free.is_free(pts[near], min_count=mc)
         occ = r.state == STATE_OCCUPIED
         r.state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
         return r
@@ -687,13 +711,16 @@ class HierarchicalMemory:
         """Stream a dense box submap by submap: (first cell index (3,), chunk shape, result) per chunk.
 
         Chunks are the box cut to each submap's bounds (and to the cache's), so cells outside every
-        submap are never evaluated (they are UNKNOWN) and no global tensor is built.
+        submap are never evaluated (they are UNKNOWN) and no global tensor is built. A chunk's cells are
+        exact: every Gaussian and free voxel that reaches them, from any submap, takes part.
         """
         self._check_scope(scope)
         shape = box_shape(bbox_min, bbox_max, resolution)
         bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
         res = float(resolution)
         decoded: dict[int, dict[str, np.ndarray]] = {}
+        frees = self._free_sets(scope)
+        use_active = scope in (None, "building", "local") or self._in_cache(int(scope))  # type: ignore[arg-type]
         for lo, hi in self._chunks(scope):
             a = np.clip(np.floor((lo - bmin) / res).astype(int), 0, shape)
             b = np.clip(np.ceil((hi - bmin) / res).astype(int), 0, shape)
@@ -703,26 +730,55 @@ class HierarchicalMemory:
             c_hi = bmin + b * res
             store = self._stores_for(c_lo, c_hi, scope, decoded)
             cshape, r = query_box(store, None, c_lo, c_hi, res, self.cfg)
-            r = self._with_free(r, box_centres(c_lo, cshape, res), scope)
+            free = np.zeros(r.state.shape[0], dtype=bool)
+            if use_active and len(self.free) and np.all(self._free_lo <= c_hi) and np.all(self._free_hi >= c_lo):
+                centres = _chunk_centres(bmin, a, cshape, res)
+                free |= self.free.is_free(centres, min_count=self.cfg.free_min_count)
+            for f_lo, f_hi, arrays in frees:
+                if np.all(f_lo <= c_hi) and np.all(f_hi >= c_lo):
+                    rasterize_free(
+                        arrays, voxel=self.free.voxel, bbox_min=bmin, offset=a, shape=cshape, resolution=res,
+                        min_count=self.cfg.free_min_count, out=free,
+                    )  # fmt: skip
+            occ = r.state == STATE_OCCUPIED
+            r.state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
             yield a, tuple(int(v) for v in cshape), r  # type: ignore[misc]
 
-    def _chunks(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _free_sets(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
+        """(lo, hi, free voxel arrays) of the inactive submaps in ``scope``."""
         out = []
-        for sid, sm in sorted(self.submaps.items()):
-            if scope == "local" and not sm.active:
-                continue
-            if isinstance(scope, int) and not isinstance(scope, bool) and sid != scope:
-                continue
-            out.append((np.asarray(sm.lo, float), np.asarray(sm.hi, float)))
-        if self.cache.n and scope in (None, "building", "local"):
-            unassigned = self.owner(self.cache.mu) == 0
-            if unassigned.any():
-                mu = self.cache.mu[unassigned].astype(np.float64)
-                m = self.hcfg.query_margin
-                out.append((mu.min(axis=0) - m, mu.max(axis=0) + m))
-        if not self.submaps and len(self.free):
-            ijk = decode_keys(self.free.arrays()["keys"])
-            out.append((ijk.min(axis=0) * self.free.voxel, (ijk.max(axis=0) + 1) * self.free.voxel))
+        m = self.hcfg.query_margin
+        if scope != "local":
+            for sid, sm in self.submaps.items():
+                if sm.free is not None and (not isinstance(scope, int) or sid == scope):
+                    out.append((sm.lo - m, sm.hi + m, sm.free.to_arrays()))
+        return out
+
+    def _chunks(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Boxes to evaluate, padded: the local window (cache Gaussians and active free space, all that
+        active submaps hold) and each inactive submap's bounds (its Gaussians and free voxels)."""
+        m = self.hcfg.query_margin
+        out = []
+        if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
+            lo, hi = self._free_lo.copy(), self._free_hi.copy()
+            if self.cache.n:
+                mu = self.cache.mu.astype(np.float64)
+                lo, hi = np.minimum(lo, mu.min(axis=0)), np.maximum(hi, mu.max(axis=0))
+            if np.all(hi >= lo):
+                if isinstance(scope, int) and not isinstance(scope, bool):
+                    sm = self.submaps[int(scope)]
+                    own = self.owner(self.cache.mu) == scope if self.cache.n else np.zeros(0, bool)
+                    s_lo, s_hi = sm.lo.copy(), sm.hi.copy()
+                    if own.any():
+                        mu = self.cache.mu[own].astype(np.float64)
+                        s_lo, s_hi = np.minimum(s_lo, mu.min(axis=0)), np.maximum(s_hi, mu.max(axis=0))
+                    lo, hi = np.maximum(lo, s_lo), np.minimum(hi, s_hi)
+                out.append((lo - m, hi + m))
+        if scope != "local":
+            for sid, sm in sorted(self.submaps.items()):
+                if sm.active or (isinstance(scope, int) and not isinstance(scope, bool) and sid != scope):
+                    continue
+                out.append((np.asarray(sm.lo, float) - m, np.asarray(sm.hi, float) + m))
         return out
 
     def query_box(
@@ -785,6 +841,7 @@ class HierarchicalMemory:
             mem.free = FreeSpaceCache.from_arrays(
                 {k: arrays[f"hf_{k}"] for k in ("keys", "counts", "masks")}, voxel=mem.cfg.free_voxel
             )
+            mem._reset_free_bounds(arrays["hf_keys"])
             for d in header["submaps"]:
                 sid = int(d["id"])
                 sm = Submap(
@@ -826,6 +883,14 @@ class HierarchicalMemory:
         except (KeyError, TypeError, ValueError) as exc:
             raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
         return mem
+
+
+def _chunk_centres(bmin: np.ndarray, a: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
+    """Centres of chunk cells, computed as the whole box's (bmin + (index + 0.5) res) for equal rounding."""
+    nx, ny, nz = shape
+    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    idx = np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64) + np.asarray(a, np.float64)
+    return bmin + (idx + 0.5) * res
 
 
 def _lap(t0: float) -> float:

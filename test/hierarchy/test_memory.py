@@ -1,0 +1,132 @@
+"""HierarchicalMemory: re-activation on revisit, bounded growth, queries, compaction, budget, persistence."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from gem_occ_ros.core.persistence import read_map_file, write_map_file
+from gem_occ_ros.errors import InputError
+from gem_occ_ros.hierarchy.memory import HierarchicalMemory
+from gem_occ_ros.labels import STATE_OCCUPIED, STATE_UNKNOWN
+from hierarchy.conftest import run, sample_points
+
+
+def _centre(room) -> np.ndarray:
+    return 0.5 * (np.asarray(room.lo) + np.asarray(room.hi))
+
+
+def test_rooms_become_submaps_joined_at_the_doorway(mapped_loop, room_scene):
+    mem, _, _, _ = mapped_loop
+    g = mem.submap_graph()
+    assert len(g.nodes) == 2
+    a, b = mem.owner(np.array([_centre(room_scene.rooms[0]), _centre(room_scene.rooms[1])]))
+    assert a != b and a > 0 and b > 0
+    (edge,) = g.edges
+    assert {edge.from_id, edge.to_id} == {a, b}
+    door = np.asarray(room_scene.doorways[0].center)
+    assert np.linalg.norm(np.asarray(edge.doorway[:2]) - door[:2]) < 0.8
+    assert edge.traversals >= 2
+    assert all(n.floor_level == 0 and n.explored_area > 3.0 for n in g.nodes)
+
+
+def test_reentering_a_room_reactivates_its_submap(mapped_loop, flat_loop, room_scene):
+    mem, _, _, at_back = mapped_loop
+    rid = at_back["room_id"]
+    assert rid > 0 and at_back["room_active"] is False, "the room should have left the cache in the hallway"
+    assert mem.submaps[rid].active
+    assert ("deactivate", rid, ()) in mem.events
+    assert set(mem.submaps) == at_back["ids"], "re-entry must not create a new submap"
+    assert mem.current == rid
+    # The room's surfaces were fused into its Gaussians, not duplicated: as many as one flat store holds.
+    n_hier = int(np.sum(mem.owner(mem.cache.mu) == rid))
+    n_flat = int(np.sum(mem.owner(flat_loop.store.mu) == rid))
+    assert n_hier <= 1.05 * n_flat, (n_hier, n_flat)
+
+
+def test_revisit_loop_does_not_grow_without_bound(mapped_loop):
+    mem0, evs, _, _ = mapped_loop
+    mem = copy.deepcopy(mem0)
+    first = mem.num_gaussians
+    run(mem, evs, t0=100.0)
+    second = mem.num_gaussians
+    assert second <= 1.1 * first, (first, second)
+    assert set(mem.submaps) == set(mem0.submaps)
+
+
+def test_queries_match_the_flat_memory(mapped_loop, flat_loop, room_scene):
+    mem, _, _, _ = mapped_loop
+    lo, hi = room_scene.bounds(margin=0.0)
+    pts = sample_points(lo, hi, 20000)
+    a, b = mem.query(pts), flat_loop.query(pts)
+    occ_a, occ_b = a.state == STATE_OCCUPIED, b.state == STATE_OCCUPIED
+    assert np.mean(a.state == b.state) > 0.97
+    assert np.sum(occ_a & occ_b) / max(np.sum(occ_a | occ_b), 1) > 0.85
+    # Dense box, streamed submap by submap, against the flat dense query.
+    shape, rb = mem.query_box(lo, hi, 0.1)
+    shape_f, rf = flat_loop.query_box(lo, hi, 0.1)
+    assert shape == shape_f
+    ob, of = rb.state == STATE_OCCUPIED, rf.state == STATE_OCCUPIED
+    assert np.sum(ob & of) / np.sum(ob | of) > 0.85
+    assert np.mean(rb.state == rf.state) > 0.97
+    # Points and dense box agree with each other.
+    centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.1
+    assert np.mean(mem.query(centres).state == rb.state) > 0.99
+
+
+def test_query_scopes(mapped_loop, room_scene):
+    mem, _, _, _ = mapped_loop
+    lo, hi = room_scene.bounds(margin=0.0)
+    pts = sample_points(lo, hi, 5000, seed=1)
+    full = mem.query(pts, scope="building")
+    assert np.array_equal(full.state, mem.query(pts).state)
+    occ_any = np.zeros(len(pts), bool)
+    for sid in mem.submaps:
+        occ_any |= mem.query(pts, scope=sid).state == STATE_OCCUPIED
+    # A submap's scope only sees its own Gaussians: together they explain (almost) every occupied point.
+    occ = full.state == STATE_OCCUPIED
+    assert np.sum(occ & occ_any) >= 0.95 * np.sum(occ)
+    local = mem.query(pts, scope="local")
+    assert np.sum(local.state == STATE_OCCUPIED) <= np.sum(occ) + 5
+    with pytest.raises(InputError):
+        mem.query(pts, scope=999)
+    with pytest.raises(InputError):
+        mem.query(np.zeros((3, 2)))
+    assert len(list(mem.iter_box(lo, hi, 0.2))) >= len(mem.submaps)
+
+
+def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_scene):
+    mem = copy.deepcopy(mapped_loop[0])
+    lo, hi = room_scene.bounds(margin=0.0)
+    pts = sample_points(lo, hi, 5000, seed=2)
+    before = mem.query(pts)
+    # Every submap but the camera's leaves the cache, then goes to disk under a tiny budget.
+    for sid in list(mem.submaps):
+        if sid != mem.current:
+            mem._deactivate(sid)
+    compacted = mem.query(pts)
+    assert np.mean(before.state == compacted.state) > 0.97
+    mem.hcfg.memory_budget_mb = 1e-3
+    mem.hcfg.offload_dir = str(tmp_path)
+    mem._enforce_budget()
+    assert mem.stats()["offloaded_submaps"] >= 1
+    assert list(tmp_path.glob("submap_*.npz"))
+    paged = mem.query(pts)
+    assert np.array_equal(paged.state, compacted.state)
+    assert np.any(paged.state != STATE_UNKNOWN)
+
+
+def test_save_load_keeps_the_graph(mapped_loop, tmp_path, room_scene):
+    mem, _, _, _ = mapped_loop
+    header, arrays = mem.state()
+    path = tmp_path / "h.gemocc"
+    write_map_file(path, {"hierarchy": header}, arrays)
+    head, arr = read_map_file(path)
+    mem2 = HierarchicalMemory.from_state(mem.config, head["hierarchy"], arr)
+    assert mem2.submap_graph().to_dict() == mem.submap_graph().to_dict()
+    lo, hi = room_scene.bounds(margin=0.0)
+    pts = sample_points(lo, hi, 3000, seed=3)
+    assert np.array_equal(mem2.query(pts).state, mem.query(pts).state)
+    assert np.array_equal(mem2.owner(pts), mem.owner(pts))
