@@ -63,6 +63,7 @@ gem_occ:
     hierarchy:                     # local cache, room submaps, building graph; see docs/hierarchy.md
       enabled: true                # false = one flat Gaussian store (to measure the difference)
       segment_period: 10           # observations between room re-segmentations
+      segment_voxel: 0.2           # m: segmentation grid voxel (multiple of mapper.free_voxel)
       door_width: 1.1              # m: openings narrower than this separate rooms
       min_room_area: 1.0           # m^2: smaller room cores are absorbed
       min_opening_voxels: 4        # shared free voxels that make an opening (edge)
@@ -73,6 +74,7 @@ gem_occ:
       activate_fraction: 0.05      # share of a frame's points that pages an inactive submap in
       ray_samples: 3               # points per sampled ray that mark touched submaps
       compact_on_deactivate: true  # merge / prune a submap when it leaves the cache
+      compact_merge_scale: 0.5     # merge radius / overlap factor of that pass (near-duplicates only)
       float16: true                # compact encoding of inactive submaps
       memory_budget_mb: 0.0        # MB; 0 = no budget
       budget_policy: offload       # offload | coarsen

@@ -168,7 +168,7 @@ class CompactFree:
         out = np.zeros(len(pts), dtype=bool)
         if len(self.keys) == 0 or len(pts) == 0:
             return out
-        f = pts / self.voxel
+        f = pts * (1.0 / self.voxel)  # as FreeSpaceCache does: same rounding on sub-cell boundaries
         ijk = np.floor(f).astype(np.int64)
         sub = np.minimum(((f - ijk) * 4.0).astype(np.int64), 3)
         off, m21 = 1 << 20, (1 << 21) - 1

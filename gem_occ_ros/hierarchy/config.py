@@ -22,6 +22,12 @@ class HierarchyConfig(ConfigSection):
     segment_period: int = param(
         10, "Re-segment the explored space into rooms every n integrated observations", min=1, max=10000
     )
+    segment_voxel: float = param(
+        0.2,
+        "Voxel (m) of the segmentation grid, rounded to a multiple of mapper.free_voxel (coarser = faster)",
+        min=0.01,
+        max=1.0,
+    )
     door_width: float = param(
         1.1,
         "Widest opening (m) that still separates two rooms: free space is eroded by half of it, measured "
@@ -60,6 +66,13 @@ class HierarchyConfig(ConfigSection):
     )
     # --- compaction and the memory budget
     compact_on_deactivate: bool = param(True, "Run merge / prune over a submap when it leaves the cache")
+    compact_merge_scale: float = param(
+        0.5,
+        "The merge pass on deactivation uses mapper.merge_radius and merge_mahalanobis times this: it folds "
+        "near-duplicates (a room glimpsed while inactive) without coarsening the room",
+        min=0.0,
+        max=1.0,
+    )
     float16: bool = param(
         True, "Store inactive submaps compactly (int16 centres, float16 covariance / log-odds, uint8 classes)"
     )

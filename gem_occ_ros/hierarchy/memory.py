@@ -199,7 +199,11 @@ class HierarchicalMemory:
         self.frames += 1
         t = time.perf_counter()
         if cfg.maintenance_period and self.frames % cfg.maintenance_period == 0:
-            mst = maintain(self.cache, cfg, cursor=self._cursor)
+            # The flat store visits maintenance_budget of all Gaussians per call; the cache holds a share of
+            # them, so it gets that share of the budget: each Gaussian is maintained as often as in flat mode.
+            total = max(self.num_gaussians, 1)
+            budget = max(1, round(cfg.maintenance_budget * self.cache.n / total))
+            mst = maintain(self.cache, cfg, cursor=self._cursor, budget=budget)
             self._cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
         ms["maintenance"] = _lap(t)
 
@@ -283,7 +287,7 @@ class HierarchicalMemory:
         sub = self.cache.subset(mask)
         self.cache.remove(mask)
         if self.hcfg.compact_on_deactivate and sub.n:
-            maintain(sub, self.cfg, cursor=0, budget=sub.n)
+            maintain(sub, self._compact_cfg(), cursor=0, budget=sub.n)
         self._store_inactive(sm, sub)
         self._file_free()
         self.events.append(("deactivate", sid, ()))
@@ -325,6 +329,12 @@ class HierarchicalMemory:
             self._free_hi = (ijk.max(axis=0) + 1) * self.free.voxel
         else:
             self._free_lo, self._free_hi = np.full(3, np.inf), np.full(3, -np.inf)
+
+    def _compact_cfg(self) -> Any:
+        k = self.hcfg.compact_merge_scale
+        return dataclasses.replace(
+            self.cfg, merge_radius=k * self.cfg.merge_radius, merge_mahalanobis=k * self.cfg.merge_mahalanobis
+        )
 
     def _store_inactive(self, sm: Submap, sub: GaussianStore) -> None:
         b = sub.bounds(sigmas=self.cfg.query_cutoff)
@@ -392,13 +402,16 @@ class HierarchicalMemory:
         walls += [s.wall_ijk for s in self.submaps.values() if not s.active]
         wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
         voxel = self.free.voxel
+        f = max(1, round(self.hcfg.segment_voxel / voxel))
         if len(free_ijk):
             ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
-            cells = float(np.prod(ext.max(axis=0) - ext.min(axis=0) + 3))
-            f = int(np.ceil((cells / self.hcfg.max_grid_voxels) ** (1 / 3))) if cells > self.hcfg.max_grid_voxels else 1
-            if f > 1:
+            cells = float(np.prod(ext.max(axis=0) - ext.min(axis=0) + 3)) / f**3
+            if cells > self.hcfg.max_grid_voxels:
                 # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
-                free_ijk, wall_ijk, voxel = free_ijk // f, wall_ijk // f, voxel * f
+                f = int(np.ceil(f * (cells / self.hcfg.max_grid_voxels) ** (1 / 3)))
+        if f > 1:
+            # A coarse voxel is free / wall when any of its free-cache voxels is.
+            free_ijk, wall_ijk, voxel = free_ijk // f, wall_ijk // f, voxel * f
         seg = segment_rooms(
             free_ijk, wall_ijk, voxel=voxel, door_width=self.hcfg.door_width,
             min_room_area=self.hcfg.min_room_area, min_opening_voxels=self.hcfg.min_opening_voxels,
@@ -546,7 +559,7 @@ class HierarchicalMemory:
         n_new = len(part["mu"])
         if self.hcfg.compact_on_deactivate and n_new:
             # Merge the newcomers with what the submap held (a glimpse re-observed its surfaces).
-            maintain(store, self.cfg, cursor=store.n - n_new, budget=n_new)
+            maintain(store, self._compact_cfg(), cursor=store.n - n_new, budget=n_new)
         self._store_inactive(dst, store)
 
     def _update_edges(self, seg: Segmentation, label_to_id: np.ndarray) -> None:
@@ -798,8 +811,8 @@ class HierarchicalMemory:
     # ------------------------------------------------------------------ persistence
     def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """(header, arrays) for the map file: cache, compact submaps, free cache, graph, segmentation."""
-        arrays: dict[str, np.ndarray] = {f"hc_{k}": v for k, v in self.cache.arrays().items()}
-        arrays.update({f"hf_{k}": v for k, v in self.free.arrays().items()})
+        arrays: dict[str, np.ndarray] = {f"hier_c_{k}": v for k, v in self.cache.arrays().items()}
+        arrays.update({f"hier_f_{k}": v for k, v in self.free.arrays().items()})
         subs = []
         for sid, sm in sorted(self.submaps.items()):
             d = {
@@ -811,18 +824,18 @@ class HierarchicalMemory:
                 d["float16"] = sm.gaussians.float16
                 d["anchor"] = sm.gaussians.anchor.tolist()
                 for k, v in sm.gaussians.arrays().items():
-                    arrays[f"hs{sid}_{k}"] = v
-                arrays[f"hs{sid}_wall"] = sm.wall_ijk
+                    arrays[f"hier_s{sid}_{k}"] = v
+                arrays[f"hier_s{sid}_wall"] = sm.wall_ijk
             if sm.free is not None:
                 for k, v in sm.free.to_arrays().items():
-                    arrays[f"hsf{sid}_{k}"] = v
+                    arrays[f"hier_sf{sid}_{k}"] = v
             subs.append(d)
-        arrays["h_region_keys"] = self.region_keys
-        arrays["h_region_ids"] = self.region_ids
-        arrays["h_seg_ids"] = self.seg_ids
+        arrays["hier_region_keys"] = self.region_keys
+        arrays["hier_region_ids"] = self.region_ids
+        arrays["hier_seg_ids"] = self.seg_ids
         if self.seg is not None:
-            arrays["h_owner"] = self.seg.owner
-            arrays["h_owner_origin"] = np.asarray(self.seg.origin, np.int64)
+            arrays["hier_owner"] = self.seg.owner
+            arrays["hier_owner_origin"] = np.asarray(self.seg.origin, np.int64)
         header = {
             "submaps": subs,
             "graph": self.submap_graph().to_dict(),
@@ -837,11 +850,13 @@ class HierarchicalMemory:
         """Inverse of :meth:`state`; MapFormatError when parts are missing."""
         mem = cls(config)
         try:
-            mem.cache = GaussianStore.from_arrays({k: arrays[f"hc_{k}"] for k in FIELDS}, cell_size=mem.cfg.hash_cell)
-            mem.free = FreeSpaceCache.from_arrays(
-                {k: arrays[f"hf_{k}"] for k in ("keys", "counts", "masks")}, voxel=mem.cfg.free_voxel
+            mem.cache = GaussianStore.from_arrays(
+                {k: arrays[f"hier_c_{k}"] for k in FIELDS}, cell_size=mem.cfg.hash_cell
             )
-            mem._reset_free_bounds(arrays["hf_keys"])
+            mem.free = FreeSpaceCache.from_arrays(
+                {k: arrays[f"hier_f_{k}"] for k in ("keys", "counts", "masks")}, voxel=mem.cfg.free_voxel
+            )
+            mem._reset_free_bounds(arrays["hier_f_keys"])
             for d in header["submaps"]:
                 sid = int(d["id"])
                 sm = Submap(
@@ -850,14 +865,14 @@ class HierarchicalMemory:
                     floor_level=int(d["floor_level"]), created=int(d["created"]), num_gaussians=int(d["num_gaussians"]),
                 )  # fmt: skip
                 if not d["active"]:
-                    g = {k: arrays[f"hs{sid}_{k}"] for k in FIELDS}
+                    g = {k: arrays[f"hier_s{sid}_{k}"] for k in FIELDS}
                     sm.gaussians = CompactGaussians(g, anchor=np.asarray(d["anchor"]), float16=bool(d["float16"]))
-                    sm.wall_ijk = arrays[f"hs{sid}_wall"]
-                if f"hsf{sid}_keys" in arrays:
+                    sm.wall_ijk = arrays[f"hier_s{sid}_wall"]
+                if f"hier_sf{sid}_keys" in arrays:
                     sm.free = CompactFree(
-                        arrays[f"hsf{sid}_keys"],
-                        arrays[f"hsf{sid}_counts"],
-                        arrays[f"hsf{sid}_masks"],
+                        arrays[f"hier_sf{sid}_keys"],
+                        arrays[f"hier_sf{sid}_counts"],
+                        arrays[f"hier_sf{sid}_masks"],
                         voxel=mem.cfg.free_voxel,
                     )
                 mem.submaps[sid] = sm
@@ -865,13 +880,13 @@ class HierarchicalMemory:
             for e in header["edges"]:
                 ge = GraphEdge.from_dict(e)
                 mem.edges[(ge.from_id, ge.to_id)] = ge
-            mem.region_keys = np.asarray(arrays["h_region_keys"], np.int64)
-            mem.region_ids = np.asarray(arrays["h_region_ids"], np.int32)
-            mem.seg_ids = np.asarray(arrays["h_seg_ids"], np.int32)
-            if "h_owner" in arrays:
-                owner = arrays["h_owner"]
+            mem.region_keys = np.asarray(arrays["hier_region_keys"], np.int64)
+            mem.region_ids = np.asarray(arrays["hier_region_ids"], np.int32)
+            mem.seg_ids = np.asarray(arrays["hier_seg_ids"], np.int32)
+            if "hier_owner" in arrays:
+                owner = arrays["hier_owner"]
                 mem.seg = Segmentation(
-                    origin=np.asarray(arrays["h_owner_origin"], np.int64),
+                    origin=np.asarray(arrays["hier_owner_origin"], np.int64),
                     voxel=float(header["seg_voxel"]),
                     owner=owner,
                     open_labels=np.zeros((0, 0, 0), np.int16),

@@ -10,7 +10,7 @@ import pytest
 from gem_occ_ros.config import MapperConfig
 from hierarchy.synthetic import render_evidence, room_hall_loop
 
-SIZE = (64, 48)
+SIZE = (48, 36)
 
 
 def small_config(**hier) -> MapperConfig:

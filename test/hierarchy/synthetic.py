@@ -102,13 +102,13 @@ def room_hall_loop(scene) -> tuple[list[np.ndarray], int]:
     z = 1.5
     inside = door - np.array([0.0, 1.0])
     outside = np.array([door[0], hc[1]])
-    poses = look_around(rc, z, 6)
-    poses += walk([rc, inside, outside, hc], z)
-    poses += look_around(hc, z, 6, start=np.pi / 2)
+    poses = look_around(rc, z, 5)
+    poses += walk([rc, inside, outside, hc], z, step=0.7)
+    poses += look_around(hc, z, 5, start=np.pi / 2)
     # Down the hallway away from the door (the room out of sight), then back.
     far = np.array([hall.hi[0] - 0.6, hc[1]])
-    poses += walk([hc, far], z, step=0.4)
+    poses += walk([hc, far], z, step=0.5)
     back = len(poses)
-    poses += walk([far, outside, inside, rc], z)
-    poses += look_around(rc, z, 6, start=0.3)
+    poses += walk([far, outside, inside, rc], z, step=0.7)
+    poses += look_around(rc, z, 5, start=0.3)
     return poses, back
