@@ -211,9 +211,12 @@ class HierarchicalMemory:
         if self.frames == 1 or self.frames % self.hcfg.segment_period == 0:
             self.resegment()
         self._track_camera(np.asarray(evidences[0].T_world_cam, float)[:3, 3], stamp_ns)
-        for sid in self.active_ids:
-            if self.frames - self.submaps[sid].last_touch > self.hcfg.deactivate_after and sid != self.current:
-                self._deactivate(sid)
+        expired = [
+            sid
+            for sid in self.active_ids
+            if self.frames - self.submaps[sid].last_touch > self.hcfg.deactivate_after and sid != self.current
+        ]
+        self._deactivate(*expired)
         self._enforce_budget()
         ms["hierarchy"] = _lap(t)
         ms["total"] = sum(ms.values())
@@ -279,18 +282,20 @@ class HierarchicalMemory:
         sm.free = None
         sm.wall_ijk = np.zeros((0, 3), np.int32)
 
-    def _deactivate(self, sid: int) -> None:
-        sm = self.submaps[sid]
-        if not sm.active:
+    def _deactivate(self, *ids: int) -> None:
+        """Move submaps out of the cache (one pass over the cache and the free cache for all of them)."""
+        ids = tuple(i for i in ids if i in self.submaps and self.submaps[i].active)
+        if not ids:
             return
-        mask = self.owner(self.cache.mu) == sid if self.cache.n else np.zeros(0, bool)
-        sub = self.cache.subset(mask)
-        self.cache.remove(mask)
-        if self.hcfg.compact_on_deactivate and sub.n:
-            maintain(sub, self._compact_cfg(), cursor=0, budget=sub.n)
-        self._store_inactive(sm, sub)
+        own = self.owner(self.cache.mu) if self.cache.n else np.zeros(0, np.int32)
+        for sid in ids:
+            sub = self.cache.subset(own == sid)
+            if self.hcfg.compact_on_deactivate and sub.n:
+                maintain(sub, self._compact_cfg(), cursor=0, budget=sub.n)
+            self._store_inactive(self.submaps[sid], sub)
+            self.events.append(("deactivate", sid, ()))
+        self.cache.remove(np.isin(own, ids))
         self._file_free()
-        self.events.append(("deactivate", sid, ()))
 
     def _file_free(self) -> None:
         """Move the active free voxels owned by inactive submaps into their compact free sets."""
@@ -723,9 +728,10 @@ class HierarchicalMemory:
     ) -> Iterator[tuple[np.ndarray, tuple[int, int, int], QueryResult]]:
         """Stream a dense box submap by submap: (first cell index (3,), chunk shape, result) per chunk.
 
-        Chunks are the box cut to each submap's bounds (and to the cache's), so cells outside every
-        submap are never evaluated (they are UNKNOWN) and no global tensor is built. A chunk's cells are
-        exact: every Gaussian and free voxel that reaches them, from any submap, takes part.
+        The box is cut into disjoint tiles; tiles meeting no submap's bounds (nor the local window) are
+        skipped, the others trimmed to the submaps they meet, so cells outside every submap are never
+        evaluated (they are UNKNOWN) and no global tensor is built. A chunk's cells are exact: every
+        Gaussian and free voxel that reaches them, from whichever submap, takes part.
         """
         self._check_scope(scope)
         shape = box_shape(bbox_min, bbox_max, resolution)
@@ -734,11 +740,7 @@ class HierarchicalMemory:
         decoded: dict[int, dict[str, np.ndarray]] = {}
         frees = self._free_sets(scope)
         use_active = scope in (None, "building", "local") or self._in_cache(int(scope))  # type: ignore[arg-type]
-        for lo, hi in self._chunks(scope):
-            a = np.clip(np.floor((lo - bmin) / res).astype(int), 0, shape)
-            b = np.clip(np.ceil((hi - bmin) / res).astype(int), 0, shape)
-            if np.any(b <= a):
-                continue
+        for a, b in self._tiles(bmin, shape, res, self._chunks(scope)):
             c_lo = bmin + a * res
             c_hi = bmin + b * res
             store = self._stores_for(c_lo, c_hi, scope, decoded)
@@ -756,6 +758,35 @@ class HierarchicalMemory:
             occ = r.state == STATE_OCCUPIED
             r.state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
             yield a, tuple(int(v) for v in cshape), r  # type: ignore[misc]
+
+    def _tiles(
+        self, bmin: np.ndarray, shape: tuple[int, int, int], res: float, chunks: list[tuple[np.ndarray, np.ndarray]]
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Disjoint tiles of the box grid (cell index ranges [a, b)) cut to the chunks they meet.
+
+        Tiles of at most ``_TILE`` cells a side are evaluated once each; a tile meeting no chunk (no submap,
+        no cache) is skipped, and a tile is trimmed to the bounding box of the chunks it meets.
+        """
+        if not chunks:
+            return
+        c_lo = np.array([c[0] for c in chunks])
+        c_hi = np.array([c[1] for c in chunks])
+        n = np.asarray(shape)
+        for ti in range(0, n[0], _TILE):
+            for tj in range(0, n[1], _TILE):
+                for tk in range(0, n[2], _TILE):
+                    a = np.array([ti, tj, tk])
+                    b = np.minimum(a + _TILE, n)
+                    t_lo, t_hi = bmin + a * res, bmin + b * res
+                    meet = np.all(c_lo <= t_hi, axis=1) & np.all(c_hi >= t_lo, axis=1)
+                    if not meet.any():
+                        continue
+                    u_lo = np.maximum(c_lo[meet].min(axis=0), t_lo)
+                    u_hi = np.minimum(c_hi[meet].max(axis=0), t_hi)
+                    a2 = np.clip(np.floor((u_lo - bmin) / res).astype(int), a, b)
+                    b2 = np.clip(np.ceil((u_hi - bmin) / res).astype(int), a, b)
+                    if np.all(b2 > a2):
+                        yield a2, b2
 
     def _free_sets(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
         """(lo, hi, free voxel arrays) of the inactive submaps in ``scope``."""
@@ -898,6 +929,10 @@ class HierarchicalMemory:
         except (KeyError, TypeError, ValueError) as exc:
             raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
         return mem
+
+
+_TILE = 128
+"""Cells per side of a dense-query tile (at most 2M cells evaluated at once)."""
 
 
 def _chunk_centres(bmin: np.ndarray, a: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:

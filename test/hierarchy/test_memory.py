@@ -94,7 +94,12 @@ def test_query_scopes(mapped_loop, room_scene):
         mem.query(pts, scope=999)
     with pytest.raises(InputError):
         mem.query(np.zeros((3, 2)))
-    assert len(list(mem.iter_box(lo, hi, 0.2))) >= len(mem.submaps)
+    # Streaming: disjoint chunks; a box away from every submap is never evaluated (all UNKNOWN).
+    chunks = list(mem.iter_box(lo, hi, 0.2))
+    assert chunks and sum(int(np.prod(c[1])) for c in chunks) <= int(np.prod(mem.query_box(lo, hi, 0.2)[0]))
+    far = np.asarray(hi) + 20.0
+    assert not list(mem.iter_box(far, far + 2.0, 0.2))
+    assert np.all(mem.query_box(far, far + 2.0, 0.2)[1].state == STATE_UNKNOWN)
 
 
 def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_scene):
@@ -103,9 +108,7 @@ def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_
     pts = sample_points(lo, hi, 5000, seed=2)
     before = mem.query(pts)
     # Every submap but the camera's leaves the cache, then goes to disk under a tiny budget.
-    for sid in list(mem.submaps):
-        if sid != mem.current:
-            mem._deactivate(sid)
+    mem._deactivate(*[sid for sid in mem.submaps if sid != mem.current])
     compacted = mem.query(pts)
     assert np.mean(before.state == compacted.state) > 0.97
     mem.hcfg.memory_budget_mb = 1e-3

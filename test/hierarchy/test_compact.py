@@ -1,0 +1,78 @@
+"""Compact inactive storage and free-space rasterization agree with the core's live structures."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.query import box_centres
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.rasterize import rasterize_free
+from gem_occ_ros.labels import NUM_CLASSES
+
+
+def _store(n: int = 500, seed: int = 0) -> GaussianStore:
+    rng = np.random.default_rng(seed)
+    mu = rng.uniform([2.0, -3.0, 0.0], [8.0, 3.0, 2.5], (n, 3))
+    s = rng.uniform(0.015, 0.033, (n, 3))
+    cov = np.stack([s[:, 0] ** 2, np.zeros(n), np.zeros(n), s[:, 1] ** 2, np.zeros(n), s[:, 2] ** 2], axis=1)
+    prob = rng.dirichlet(np.ones(NUM_CLASSES) * 0.3, n)
+    return GaussianStore.from_arrays(
+        {"mu": mu, "cov": cov, "prob": prob, "logodds": rng.uniform(-2, 3.5, n), "weight": rng.uniform(0.5, 40, n),
+         "count": rng.integers(1, 100, n), "free_count": rng.integers(0, 9, n), "stamp": rng.uniform(0, 1e3, n)},
+        cell_size=0.1,
+    )  # fmt: skip
+
+
+def test_float16_encoding_round_trips_within_its_precision():
+    st = _store()
+    c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True)
+    a = c.to_arrays()
+    assert c.memory_bytes() <= 40 * st.n
+    assert np.abs(a["mu"] - st.mu).max() <= 0.6e-3
+    assert np.allclose(a["cov"], st.cov, rtol=2e-3, atol=1e-8)
+    assert np.abs(a["logodds"] - st.logodds).max() < 5e-3
+    assert np.allclose(a["prob"].sum(axis=1), 1.0, atol=1e-5)
+    assert np.array_equal(a["prob"].argmax(axis=1), st.prob.argmax(axis=1))
+    assert np.array_equal(a["count"], st.count) and np.array_equal(a["free_count"], st.free_count)
+    full = CompactGaussians.from_store(st, anchor=np.zeros(3), float16=False).to_arrays()
+    assert all(np.array_equal(full[k], v) for k, v in st.arrays().items())
+
+
+def _free_cache(seed: int = 1) -> FreeSpaceCache:
+    rng = np.random.default_rng(seed)
+    n = 3000
+    ijk = np.unique(rng.integers([-5, -5, 0], [25, 25, 12], (n, 3)), axis=0)
+    off, m = 1 << 20, (1 << 21) - 1
+    keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
+    arrays = {
+        "keys": keys,
+        "counts": rng.integers(1, 4, len(keys)),
+        "masks": rng.integers(-(2**63), 2**63 - 1, len(keys)),
+    }
+    return FreeSpaceCache.from_arrays(arrays, voxel=0.1)
+
+
+def test_compact_free_answers_as_the_free_cache():
+    fc = _free_cache()
+    cf = CompactFree(**fc.arrays(), voxel=0.1)
+    pts = np.random.default_rng(2).uniform([-0.6, -0.6, -0.1], [2.6, 2.6, 1.3], (20000, 3))
+    for mc in (1, 2):
+        assert np.array_equal(cf.is_free(pts, min_count=mc), fc.is_free(pts, min_count=mc))
+    assert cf.memory_bytes() == 18 * len(cf)
+
+
+def test_rasterized_free_equals_point_lookups_on_box_centres():
+    fc = _free_cache()
+    bmin = np.array([-0.33, -0.21, -0.05])
+    for res in (0.05, 0.1, 0.2):
+        shape = (40, 36, 14) if res == 0.05 else (22, 20, 8)
+        ref = fc.is_free(box_centres(bmin, shape, res), min_count=2)
+        out = np.zeros(int(np.prod(shape)), bool)
+        a = np.array([3, 2, 1])
+        sub = tuple(int(v) for v in np.asarray(shape) - a)
+        rasterize_free(fc.arrays(), voxel=0.1, bbox_min=bmin, offset=a, shape=sub, resolution=res, min_count=2,
+                       out=out[: int(np.prod(sub))])  # fmt: skip
+        full = ref.reshape(shape)[a[0] :, a[1] :, a[2] :].ravel()
+        assert np.array_equal(out[: int(np.prod(sub))], full), res
