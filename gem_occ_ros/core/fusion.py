@@ -25,7 +25,7 @@ import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
-from gem_occ_ros.core.gaussian_math import precisions, quad6
+from gem_occ_ros.core.gaussian_math import quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, new_table
 from gem_occ_ros.core.store import GaussianStore
 
@@ -217,9 +217,10 @@ def match_evidence(store: GaussianStore, batch: EvidenceBatch, cfg: CoreConfig) 
     """(E,) int64 index of the memory Gaussian each evidence fuses into, -1 where none passes the gate."""
     if len(batch) == 0 or store.n == 0:
         return np.full(len(batch), -1, dtype=np.int64)
-    prec = precisions(store.cov)
     _, nxt, keys, heads = store.hash_arrays
-    return _match(batch.mu, store.mu, prec, keys, heads, nxt, store.inv_cell, cfg.match_radius**2, float(cfg.tau_m))
+    return _match(
+        batch.mu, store.mu, store.prec, keys, heads, nxt, store.inv_cell, cfg.match_radius**2, float(cfg.tau_m)
+    )
 
 
 def fuse_evidence(
@@ -255,6 +256,7 @@ def fuse_evidence(
             *law, float(stamp),
         )  # fmt: skip
         stats.updated = int(dest.size)
+        s.refresh_precisions(dest)
         s.relink(dest)
     if stats.matched < len(batch):
         label, n_new = _bin_unmatched(batch.mu, target, 1.0 / cfg.insert_voxel)

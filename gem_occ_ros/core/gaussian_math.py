@@ -13,6 +13,7 @@ import numpy as np
 __all__ = [
     "moment_merge",
     "precisions",
+    "precisions_at",
     "sigmoid",
     "sym6_to_mat",
     "symmetric_kl",
@@ -63,6 +64,23 @@ def precisions(cov: np.ndarray) -> np.ndarray:
         for k in range(6):
             out[i, k] = r[k]
     return out
+
+
+@nb.njit(cache=True)
+def precisions_at(cov: np.ndarray, out: np.ndarray, idx: np.ndarray) -> None:
+    """out[i] = inverse of cov[i] for i in ``idx`` (same arithmetic as ``precisions``, so bit-identical).
+
+    Sequential: it runs on the rows one frame touched (a few 10k), where a parallel launch costs more than
+    it saves on a loaded 2-core machine.
+    """
+    for t in range(idx.shape[0]):
+        i = idx[t]
+        r = inv6(
+            np.float64(cov[i, 0]), np.float64(cov[i, 1]), np.float64(cov[i, 2]),
+            np.float64(cov[i, 3]), np.float64(cov[i, 4]), np.float64(cov[i, 5]),
+        )  # fmt: skip
+        for k in range(6):
+            out[i, k] = r[k]
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:

@@ -163,6 +163,9 @@ def maintain(store: GaussianStore, cfg: CoreConfig, *, cursor: int = 0, budget: 
     )  # fmt: skip
     # The next call starts after the visited slice, counted in the compacted indexing.
     next_cursor = int(np.count_nonzero(~dead[: min(start + visit.size, n)]))
+    if merged:
+        # Merge changed cov of survivors among the visited; refresh their cached inverses before compaction.
+        store.refresh_precisions(visit)
     if merged or pruned:
         store.remove(dead)
     return MaintenanceStats(visited=int(visit.size), merged=merged, pruned=pruned, cursor=next_cursor)

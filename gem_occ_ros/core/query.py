@@ -20,7 +20,7 @@ import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.gaussian_math import precisions, quad6
+from gem_occ_ros.core.gaussian_math import quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.errors import InputError
@@ -101,7 +101,7 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
         label = np.zeros(n, np.uint8)
         lprob = np.zeros(n, np.float32)
     else:
-        prec = precisions(store.cov)
+        prec = store.prec
         pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
         _, nxt, keys, heads = store.hash_arrays
         p_occ, label, lprob = _points_kernel(
@@ -218,7 +218,7 @@ def query_box(
         label = np.zeros(ncell, np.uint8)
         lprob = np.zeros(ncell, np.float32)
     else:
-        prec = precisions(store.cov)
+        prec = store.prec
         pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
         slabs = max(1, min(nx, 4 * nb.get_num_threads()))
         logp, wsum, sem = _splat_kernel(

@@ -11,7 +11,11 @@ hierarchical memory can keep one store per submap and call them per submap:
 The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts and rebuilds it.
 Per Gaussian: mu (3 f32), cov upper triangle xx,xy,xz,yy,yz,zz (6 f32), log-odds (f32), class distribution
 (11 f32), accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
-last-seen stamp (f64), plus hash links (cell key i64, next i32).
+last-seen stamp (f64), plus hash links (cell key i64, next i32) and a cache of the inverse covariance
+(6 f64, ``prec``). The cache is derived, never saved: matching and queries read it instead of inverting the
+whole store per call; it is filled for appended rows (``commit_appended``) and refreshed for the rows
+fusion and merge change (``refresh_precisions``). Code that writes ``cov`` in place must call
+``refresh_precisions`` on those rows.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from collections.abc import Mapping
 import numba as nb
 import numpy as np
 
+from gem_occ_ros.core.gaussian_math import precisions_at
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
 from gem_occ_ros.labels import NUM_CLASSES
 
@@ -111,6 +116,7 @@ class GaussianStore:
         self._a: dict[str, np.ndarray] = {k: np.zeros((cap, *shape), dtype=dt) for k, (shape, dt) in FIELDS.items()}
         self._cell_of = np.zeros(cap, dtype=np.int64)
         self._next = np.full(cap, -1, dtype=np.int32)
+        self._prec = np.zeros((cap, 6), dtype=np.float64)
         self._keys = new_table(64)
         self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)
         self._cells_used = 0
@@ -133,6 +139,17 @@ class GaussianStore:
     def raw(self, name: str) -> np.ndarray:
         """The full-capacity array of ``name`` (for kernels that append)."""
         return self._a[name]
+
+    @property
+    def prec(self) -> np.ndarray:
+        """(n, 6) float64 cached inverse covariances (upper triangles), equal to ``precisions(cov)``."""
+        return self._prec[: self.n]
+
+    def refresh_precisions(self, indices: np.ndarray | None = None) -> None:
+        """Recompute the cached inverse covariance of ``indices`` (all rows when None) from ``cov``."""
+        idx = np.arange(self.n, dtype=np.int64) if indices is None else np.asarray(indices, dtype=np.int64)
+        if idx.size:
+            precisions_at(self._a["cov"], self._prec, idx)
 
     @property
     def hash_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -158,7 +175,9 @@ class GaussianStore:
         cell_of[: self.n] = self._cell_of[: self.n]
         nxt = np.full(cap, -1, dtype=np.int32)
         nxt[: self.n] = self._next[: self.n]
-        self._cell_of, self._next = cell_of, nxt
+        prec = np.zeros((cap, 6), dtype=np.float64)
+        prec[: self.n] = self._prec[: self.n]
+        self._cell_of, self._next, self._prec = cell_of, nxt, prec
 
     def commit_appended(self, count: int) -> None:
         """Link ``count`` Gaussians written after ``n`` (by a kernel, into ``raw`` arrays) and count them."""
@@ -170,6 +189,7 @@ class GaussianStore:
         self._keys, self._heads = grow_table(self._keys, self._heads, self._cells_used, extra, fill=-1)
         _link(mu, self._cell_of, self._next, self._keys, self._heads, start, stop, self.inv_cell)
         self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY)) if extra else self._cells_used
+        precisions_at(self._a["cov"], self._prec, np.arange(start, stop, dtype=np.int64))
         self.n = stop
 
     def relink(self, indices: np.ndarray) -> int:
@@ -263,6 +283,7 @@ class GaussianStore:
         store._next[:n], store._cell_of[:n] = nxt, cell_of
         store._cells_used = int(np.count_nonzero(keys != EMPTY_KEY))
         store.n = n
+        store.refresh_precisions()
         return store
 
     def subset(self, mask: np.ndarray) -> GaussianStore:
@@ -283,7 +304,7 @@ class GaussianStore:
         keep = np.ones(self.n, dtype=bool)
         keep[idx] = False
         m = int(keep.sum())
-        for arr in self._a.values():
+        for arr in (*self._a.values(), self._prec):
             arr[:m] = arr[: self.n][keep]
         self.n = m
         self.rebuild_hash()
@@ -318,10 +339,15 @@ class GaussianStore:
         return mu.min(axis=0), mu.max(axis=0)
 
     def bytes_per_gaussian(self) -> int:
-        """Payload plus hash-link bytes of one Gaussian."""
+        """Payload plus hash-link bytes of one Gaussian (derived precision cache: ``cache_bytes_per_gaussian``)."""
         per = sum(int(np.prod(s, dtype=np.int64)) * np.dtype(dt).itemsize for s, dt in FIELDS.values())
         return per + self._cell_of.itemsize + self._next.itemsize
 
+    def cache_bytes_per_gaussian(self) -> int:
+        """Bytes of the derived, unsaved per-Gaussian cache (inverse covariance, 6 f64)."""
+        return int(self._prec[0].nbytes)
+
     def memory_bytes(self) -> int:
-        """Bytes held by the live Gaussians and the hash table (capacity slack not counted)."""
-        return self.n * self.bytes_per_gaussian() + self._keys.nbytes + self._heads.nbytes
+        """Bytes held by the live Gaussians, their precision cache and the hash table (capacity slack not counted)."""
+        per = self.bytes_per_gaussian() + self.cache_bytes_per_gaussian()
+        return self.n * per + self._keys.nbytes + self._heads.nbytes

@@ -117,3 +117,15 @@ def test_rigid_transform_of_scene_changes_only_the_frame(scene):
     occ = (ra.state == STATE_OCCUPIED) & (rb.state == STATE_OCCUPIED)
     assert (ra.label[occ] == rb.label[occ]).mean() > 0.99
     assert np.abs(ra.p_occ - rb.p_occ).mean() < 0.01
+
+
+def test_cached_precisions_match_the_covariances(room_frames):
+    # The store keeps inverse covariances between frames and refreshes only touched rows (fusion, insert,
+    # merge, removal): after integrating and maintaining they must equal a full recomputation, bit for bit.
+    from gem_occ_ros.core.gaussian_math import precisions
+
+    m = Mapper(MapperConfig(), predictor=None)
+    for f in room_frames[:6]:
+        m.integrate_evidence(evidence_from_frame(f))
+    m.maintain()
+    np.testing.assert_array_equal(m.store.prec, precisions(m.store.cov))
