@@ -22,6 +22,14 @@ MU_STEP = 1e-3
 COV_SCALE = 1e-4
 
 
+def _in_box(p: np.ndarray, lo, hi) -> np.ndarray:
+    """Rows of (N, 3) ``p`` inside [lo, hi] (per-axis compares: much faster than np.all(axis=1))."""
+    return (
+        (p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])
+        & (p[:, 2] >= lo[2]) & (p[:, 2] <= hi[2])
+    )  # fmt: skip
+
+
 class CompactGaussians:
     """The Gaussians of one submap at rest: compact arrays in RAM, or a file on disk when offloaded.
 
@@ -70,19 +78,37 @@ class CompactGaussians:
         a = self._load()
         if not self.float16:
             return {k: np.asarray(v, dtype=FIELDS[k][1]) for k, v in a.items()}
-        prob = a["prob"].astype(np.float32)
-        s = prob.sum(axis=1, keepdims=True)
-        prob = np.where(s > 0, prob / np.maximum(s, 1e-12), np.float32(1.0 / prob.shape[1])).astype(np.float32)
-        return {
-            "mu": (a["mu"].astype(np.float64) * MU_STEP + self.anchor).astype(np.float32),
-            "cov": a["cov"].astype(np.float32) * np.float32(COV_SCALE),
-            "logodds": a["logodds"].astype(np.float32),
-            "prob": prob,
-            "weight": a["weight"].astype(np.float32),
-            "count": a["count"].astype(np.int32),
-            "free_count": a["free_count"].astype(np.uint16),
-            "stamp": a["stamp"].astype(np.float64),
-        }
+        return self._decode(a)
+
+    def _decode(self, a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        out = {}
+        for k, v in a.items():
+            if k == "prob":
+                p = v.astype(np.float32)
+                s = p.sum(axis=1, keepdims=True)
+                out[k] = np.where(s > 0, p / np.maximum(s, 1e-12), np.float32(1.0 / p.shape[1])).astype(np.float32)
+            elif k == "mu":
+                out[k] = (v.astype(np.float64) * MU_STEP + self.anchor).astype(np.float32)
+            elif k == "cov":
+                out[k] = v.astype(np.float32) * np.float32(COV_SCALE)
+            else:
+                out[k] = v.astype(FIELDS[k][1])
+        return out
+
+    def select(self, lo: np.ndarray, hi: np.ndarray, fields: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Full-precision arrays (``fields``, default all) of the Gaussians whose centre lies in [lo, hi];
+        only those are decoded."""
+        a = self._load()
+        mu = a["mu"]
+        if self.float16:
+            # Compare in the int16 steps: no decoding of the Gaussians left out.
+            lo = np.floor((np.asarray(lo, float) - self.anchor) / MU_STEP)
+            hi = np.ceil((np.asarray(hi, float) - self.anchor) / MU_STEP)
+        inside = _in_box(mu, lo, hi)
+        keep = fields or tuple(FIELDS)
+        if not self.float16:
+            return {k: np.asarray(a[k][inside], dtype=FIELDS[k][1]) for k in keep}
+        return self._decode({k: a[k][inside] for k in keep})
 
     def to_store(self, cell_size: float) -> GaussianStore:
         """A live GaussianStore (hash rebuilt)."""

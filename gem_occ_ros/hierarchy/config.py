@@ -52,7 +52,7 @@ class HierarchyConfig(ConfigSection):
     )
     # --- local cache
     deactivate_after: int = param(
-        10, "A submap leaves the local cache after this many observations without evidence in it", min=1, max=100000
+        6, "A submap leaves the local cache after this many observations without evidence in it", min=1, max=100000
     )
     activate_fraction: float = param(
         0.05,

@@ -32,11 +32,12 @@ import numpy as np
 from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
+from gem_occ_ros.core.gaussian_math import precisions
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import box_shape, query_box, query_points
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
-from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
 from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
 from gem_occ_ros.hierarchy.rasterize import rasterize_free
 from gem_occ_ros.hierarchy.segmentation import Segmentation, decode_keys, segment_rooms
@@ -628,43 +629,38 @@ class HierarchicalMemory:
 
     # ------------------------------------------------------------------ queries
     def _stores_for(
-        self, lo: np.ndarray, hi: np.ndarray, scope: Scope, decoded: dict[int, dict[str, np.ndarray]] | None = None
-    ) -> GaussianStore:
+        self, lo: np.ndarray, hi: np.ndarray, scope: Scope, *, dense: bool = False
+    ) -> GaussianStore | _QueryArrays:
         """One store with every Gaussian (of the scope) that can contribute inside [lo, hi].
 
-        ``decoded`` keeps decoded inactive submaps between calls of one streamed query.
+        ``dense``: for ``core.query.query_box``, which splats without the hash: plain arrays of the fields it
+        reads, no hash built.
         """
+        fields = _QUERY_FIELDS if dense else tuple(FIELDS)
         m = self.hcfg.query_margin
         parts: list[dict[str, np.ndarray]] = []
 
-        def take(arrays: dict[str, np.ndarray], sel: np.ndarray | None = None) -> None:
-            mu = arrays["mu"]
-            inside = np.all((mu >= lo - m) & (mu <= hi + m), axis=1)
-            if sel is not None:
-                inside &= sel
-            if inside.any():
-                parts.append({k: v[inside] for k, v in arrays.items()})
-
+        q_lo, q_hi = np.asarray(lo, float) - m, np.asarray(hi, float) + m
         in_cache = scope in (None, "building", "local") or (isinstance(scope, int) and self._in_cache(scope))
         if in_cache and self.cache.n:
-            sel = None
+            inside = _in_box(self.cache.mu, q_lo, q_hi)
             if isinstance(scope, int) and not isinstance(scope, bool):
-                sel = self.owner(self.cache.mu) == scope
-            take({k: getattr(self.cache, k) for k in FIELDS}, sel)
+                inside &= self.owner(self.cache.mu) == scope
+            if inside.any():
+                parts.append({k: getattr(self.cache, k)[inside] for k in fields})
         if scope != "local":
             for sid, sm in self.submaps.items():
                 if sm.active or sm.gaussians is None or (isinstance(scope, int) and sid != scope):
                     continue
                 if sm.touches(lo, hi, margin=m):
-                    if decoded is None:
-                        take(sm.gaussians.to_arrays())
-                    else:
-                        if sid not in decoded:
-                            decoded[sid] = sm.gaussians.to_arrays()
-                        take(decoded[sid])
+                    part = sm.gaussians.select(q_lo, q_hi, fields)
+                    if len(part["mu"]):
+                        parts.append(part)
         if not parts:
-            return GaussianStore(self.cfg.hash_cell)
-        arrays = {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+            return _QueryArrays.empty() if dense else GaussianStore(self.cfg.hash_cell)
+        arrays = {k: np.concatenate([p[k] for p in parts]) for k in fields}
+        if dense:
+            return _QueryArrays(**arrays)
         return GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
 
     def _in_cache(self, sid: int) -> bool:
@@ -737,18 +733,23 @@ class HierarchicalMemory:
         shape = box_shape(bbox_min, bbox_max, resolution)
         bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
         res = float(resolution)
-        decoded: dict[int, dict[str, np.ndarray]] = {}
         frees = self._free_sets(scope)
-        use_active = scope in (None, "building", "local") or self._in_cache(int(scope))  # type: ignore[arg-type]
+        if (scope in (None, "building", "local") or self._in_cache(int(scope))) and len(self.free):  # type: ignore[arg-type]
+            # The active free cache is small (its voxels of inactive submaps are filed away): rasterize it too.
+            frees.append((self._free_lo, self._free_hi, self.free.arrays()))
         for a, b in self._tiles(bmin, shape, res, self._chunks(scope)):
             c_lo = bmin + a * res
             c_hi = bmin + b * res
-            store = self._stores_for(c_lo, c_hi, scope, decoded)
-            cshape, r = query_box(store, None, c_lo, c_hi, res, self.cfg)
+            store = self._stores_for(c_lo, c_hi, scope, dense=True)
+            cshape, r = query_box(
+                store,  # type: ignore[arg-type]
+                None,
+                c_lo,
+                c_hi,
+                res,
+                self.cfg,
+            )
             free = np.zeros(r.state.shape[0], dtype=bool)
-            if use_active and len(self.free) and np.all(self._free_lo <= c_hi) and np.all(self._free_hi >= c_lo):
-                centres = _chunk_centres(bmin, a, cshape, res)
-                free |= self.free.is_free(centres, min_count=self.cfg.free_min_count)
             for f_lo, f_hi, arrays in frees:
                 if np.all(f_lo <= c_hi) and np.all(f_hi >= c_lo):
                     rasterize_free(
@@ -931,16 +932,31 @@ class HierarchicalMemory:
         return mem
 
 
+_QUERY_FIELDS = ("mu", "cov", "logodds", "prob")
+
+
+class _QueryArrays:
+    """The fields ``core.query.query_box`` reads from a store (it splats without the hash), nothing else."""
+
+    def __init__(self, mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray) -> None:
+        self.mu, self.cov, self.logodds, self.prob = mu, cov, logodds, prob
+        self.n = len(mu)
+        self._prec: np.ndarray | None = None
+
+    @property
+    def prec(self) -> np.ndarray:
+        """Inverse covariances (as ``GaussianStore.prec``), computed on first use."""
+        if self._prec is None:
+            self._prec = precisions(self.cov)
+        return self._prec
+
+    @classmethod
+    def empty(cls) -> _QueryArrays:
+        return cls(*(np.zeros((0, *FIELDS[k][0]), FIELDS[k][1]) for k in _QUERY_FIELDS))
+
+
 _TILE = 128
 """Cells per side of a dense-query tile (at most 2M cells evaluated at once)."""
-
-
-def _chunk_centres(bmin: np.ndarray, a: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
-    """Centres of chunk cells, computed as the whole box's (bmin + (index + 0.5) res) for equal rounding."""
-    nx, ny, nz = shape
-    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
-    idx = np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64) + np.asarray(a, np.float64)
-    return bmin + (idx + 0.5) * res
 
 
 def _lap(t0: float) -> float:

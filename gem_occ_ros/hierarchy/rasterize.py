@@ -86,7 +86,12 @@ def rasterize_free(
     lo = bmin + off * resolution
     hi = lo + np.asarray(shape) * resolution
     # Only voxels that meet the chunk.
-    sel = np.all((ijk + 1) * voxel >= lo - resolution, axis=1) & np.all(ijk * voxel <= hi + resolution, axis=1)
+    a = np.floor((lo - resolution) / voxel) - 1
+    b = np.ceil((hi + resolution) / voxel)
+    sel = (
+        (ijk[:, 0] >= a[0]) & (ijk[:, 0] <= b[0]) & (ijk[:, 1] >= a[1]) & (ijk[:, 1] <= b[1])
+        & (ijk[:, 2] >= a[2]) & (ijk[:, 2] <= b[2])
+    )  # fmt: skip
     if not sel.any():
         return
     nx, ny, nz = (int(v) for v in shape)
