@@ -186,11 +186,15 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     adj = _adjacency(scene, hier.submap_graph(), agree["room_of"], agree["rooms_seen"])
 
     lo, hi = scene.bounds(margin=0.1)
-    q_flat, (shape, r_flat) = _time(lambda: flat.query_box(lo, hi, voxel))
-    q_hier, (_, r_hier) = _time(lambda: hier.query_box(lo, hi, voxel))
+    q_flat, (shape, r_flat) = _time(lambda: flat.query_box(lo, hi, voxel), 2)
+    q_hier, (_, r_hier) = _time(lambda: hier.query_box(lo, hi, voxel), 2)
     boxes = _local_boxes(evs, local_queries)
-    l_flat = float(np.median([_time(lambda b=b: flat.query_box(b[0], b[1], 0.05))[0] for b in boxes]))
-    l_hier = float(np.median([_time(lambda b=b: hier.query_box(b[0], b[1], 0.05))[0] for b in boxes]))
+    # Interleaved per box (best of 2 each), so load on a shared machine hits both alike.
+    lf, lh = [], []
+    for b in boxes:
+        lf.append(_time(lambda b=b: flat.query_box(b[0], b[1], 0.05), 2)[0])
+        lh.append(_time(lambda b=b: hier.query_box(b[0], b[1], 0.05), 2)[0])
+    l_flat, l_hier = float(np.median(lf)), float(np.median(lh))
 
     from gem_occ_ros.data.grid import GridSpec
 
