@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence
+from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, clean_depth
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.gaussian_math import precisions
@@ -160,7 +160,9 @@ class HierarchicalMemory:
         st = IntegrateStats()
         ms = st.ms
         t = time.perf_counter()
-        batches = [build_evidence(ev, cfg) for ev in evidences]
+        # Depth cleaned once per sub-camera and shared by evidence, free-space beta and rays (as the flat Mapper).
+        cleaned = [clean_depth(ev, cfg) for ev in evidences]
+        batches = [build_evidence(ev, cfg, cleaned=c) for ev, c in zip(evidences, cleaned)]
         batch = EvidenceBatch.concatenate(batches)
         ms["evidence"] = _lap(t)
 
@@ -180,11 +182,11 @@ class HierarchicalMemory:
         t = time.perf_counter()
         if self.cache.n and cfg.dl_free > 0:
             beta = np.zeros(self.cache.n, dtype=np.float64)
-            for ev in evidences:
-                free_space_beta(self.cache, ev, cfg, beta=beta)
+            for ev, c in zip(evidences, cleaned):
+                free_space_beta(self.cache, ev, cfg, beta=beta, cleaned=c)
             st.free_updated = apply_free_beta(self.cache, beta, cfg)
-        for ev, b in zip(evidences, batches):
-            st.free_rays += self.free.integrate(ev, cfg)
+        for ev, b, c in zip(evidences, batches, cleaned):
+            st.free_rays += self.free.integrate(ev, cfg, cleaned=c)
             # Bounds of what the active free cache may hold (rays end at the hits).
             cam = np.asarray(ev.T_world_cam, float)[:3, 3]
             pts = np.vstack([cam[None], b.mu]) if len(b) else cam[None]
