@@ -1,6 +1,7 @@
 """Causal fusion of one observation's evidence into a GaussianStore (Appendix B.2).
 
-1. Match: each evidence i looks at the memory Gaussians in the 2x2x2 hash cells nearest its centre, keeps
+1. Match: each evidence i looks at the memory Gaussians in those of the 2x2x2 hash cells nearest its centre
+   that come within ``match_radius`` of it (``near_pair``: about half of them), keeps
    those within ``match_radius`` and takes the one with the smallest d_M = d^T Sigma_j^-1 d, if d_M < tau_m
    (ties to the lower index). Matching sees the memory as it was before this observation.
 2. Fuse: evidence matched to the same memory Gaussian j is grouped by a stable counting sort on j, and the
@@ -18,6 +19,7 @@ Covariances whose rms axis exceeds ``max_sigma`` are scaled back to it, which ke
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
@@ -26,7 +28,7 @@ import numpy as np
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.gaussian_math import quad6
-from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, new_table
+from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, near_pair, new_table
 from gem_occ_ros.core.store import GaussianStore
 
 __all__ = ["FuseStats", "fuse_evidence", "match_evidence"]
@@ -46,17 +48,19 @@ class FuseStats:
 def _match(ev_mu, mu, prec, keys, heads, nxt, inv_cell, radius2, tau_m):
     m = ev_mu.shape[0]
     target = np.full(m, -1, dtype=np.int64)
+    r_cells = math.sqrt(radius2) * inv_cell
     for i in nb.prange(m):
         x, y, z = ev_mu[i, 0], ev_mu[i, 1], ev_mu[i, 2]
-        bx = int(np.floor(x * inv_cell - 0.5))
-        by = int(np.floor(y * inv_cell - 0.5))
-        bz = int(np.floor(z * inv_cell - 0.5))
+        # Only those of the 2x2x2 nearest cells that come within the radius (about half of them).
+        x0, x1 = near_pair(x * inv_cell, r_cells)
+        y0, y1 = near_pair(y * inv_cell, r_cells)
+        z0, z1 = near_pair(z * inv_cell, r_cells)
         best = -1
         bestd = tau_m
-        for dx in range(2):
-            for dy in range(2):
-                for dz in range(2):
-                    s = find_slot(keys, cell_key(bx + dx, by + dy, bz + dz))
+        for cx in range(x0, x1 + 1):
+            for cy in range(y0, y1 + 1):
+                for cz in range(z0, z1 + 1):
+                    s = find_slot(keys, cell_key(cx, cy, cz))
                     if s < 0:
                         continue
                     g = heads[s]

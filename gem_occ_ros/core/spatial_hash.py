@@ -17,6 +17,7 @@ __all__ = [
     "find_slot",
     "grow_table",
     "insert_slot",
+    "near_pair",
     "new_table",
     "unpack_key",
 ]
@@ -30,6 +31,20 @@ _MASK21 = (1 << 21) - 1
 def cell_key(ix: int, iy: int, iz: int) -> int:
     """Pack integer cell coordinates into one non-negative int64."""
     return ((ix + _OFF) & _MASK21) << 42 | ((iy + _OFF) & _MASK21) << 21 | ((iz + _OFF) & _MASK21)
+
+
+@nb.njit(cache=True, inline="always")
+def near_pair(f: float, r: float) -> tuple[int, int]:
+    """Cells [lo, hi] along one axis, of the two nearest coordinate ``f`` (in cell units), that come within
+    ``r`` cells of it: a search of radius r < 1/2 visits on average (1 + 2r)^3 of the 2x2x2 cells, not 8.
+
+    Exact: a centre within r of f on this axis lies in a kept cell. The 1e-9 slack keeps centres that sit
+    on a cell boundary after float rounding.
+    """
+    b = int(np.floor(f - 0.5))
+    lo = b if f - (b + 1) <= r + 1e-9 else b + 1
+    hi = b + 1 if (b + 1) - f <= r + 1e-9 else b
+    return lo, hi
 
 
 @nb.njit(cache=True)
