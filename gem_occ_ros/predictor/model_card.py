@@ -1,8 +1,8 @@
 """Write ``MODEL_CARD.md`` for a weights file from its metadata, an evaluation and a benchmark.
 
 Usage: ``python -m gem_occ_ros.predictor.model_card WEIGHTS --heldout DIR [--bench BENCH.json] --out CARD.md``
-(evaluates, records the figures in the weights' metadata, writes the card), or ``--eval EVAL.json`` instead
-of ``--heldout`` to only render a card from an earlier evaluation.
+(evaluates, records the figures in the weights' metadata, writes the card); without ``--heldout`` only
+renders the card from ``--eval EVAL.json`` or from the evaluation recorded in the weights.
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ def _fmt(v: object) -> str:
     return f"{v:.3f}" if isinstance(v, float) else str(v)
 
 
-def render_card(weights: Path, meta: dict, params: int, evaluation: dict, bench: dict | None) -> str:
+def render_card(
+    weights: Path, meta: dict, params: int, evaluation: dict, bench: dict | None, *, notes: list[str] | None = None
+) -> str:
     """The model card as Markdown."""
     opts = meta.get("train_options", {})
     w, h = meta.get("input_size", ["?", "?"])
@@ -40,6 +42,10 @@ def render_card(weights: Path, meta: dict, params: int, evaluation: dict, bench:
         "## Training",
         f"- Command: `{meta.get('command', '?')}`",
         f"- Data: {meta.get('data_description', ', '.join(meta.get('data', [])))}",
+        "- Data generation: `python -m gem_occ_ros.predictor.simdata train --out out/predictor/train`"
+        " (seeds in `gem_occ_ros/predictor/simdata.py`; the same `gem_occ_ros.data.sim.simulate` as `gem-occ sim`,"
+        " no per-frame targets); training images are resized to the network input (RGB bilinear, depth and"
+        " labels nearest)",
         f"- Frames: {meta.get('train_frames', '?')}; epochs {opts.get('epochs')}, batch {opts.get('batch_size')},"
         f" lr {opts.get('lr')}, seed {opts.get('seed')}, augmentation {opts.get('augment')}",
         f"- Steps: {meta.get('train_steps', '?')}; training time {meta.get('train_seconds', 0) / 60:.1f} min"
@@ -48,6 +54,7 @@ def render_card(weights: Path, meta: dict, params: int, evaluation: dict, bench:
         f"- torch {meta.get('torch', '?')}, created {meta.get('created', '?')}",
         "- Losses: Laplace NLL of log-depth + squared per-image mean log residual (scale), class-balanced",
         "  cross-entropy on labelled pixels, BCE of both confidence heads against correctness",
+        *[f"- Note: {n}" for n in (notes or meta.get("notes", []))],
         "- Last epoch: " + ", ".join(f"{k} {_fmt(v)}" for k, v in hist[-1].items()),
         "",
         "## Held-out evaluation",
@@ -131,23 +138,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--heldout", default=None, help="held-out sequences: evaluate, record in the weights, write the card"
     )
-    p.add_argument("--eval", default=None, help="or: JSON written by gem-occ eval predictor --json")
+    p.add_argument("--eval", default=None, help="or: JSON of gem-occ eval predictor (default: the recorded one)")
     p.add_argument("--bench", default=None, help="JSON written by gem-occ bench predictor --json")
     p.add_argument("--wall-minutes", type=float, default=None, help="wall time of data generation + training")
+    p.add_argument("--note", action="append", default=[], help="a line for the training section (repeatable)")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     path = Path(a.weights)
     bench = json.loads(Path(a.bench).read_text()) if a.bench else None
     if a.heldout:
-        extra = {"wall_minutes": a.wall_minutes} if a.wall_minutes else None
+        extra = {"notes": a.note, **({"wall_minutes": a.wall_minutes} if a.wall_minutes else {})}
         summary = finalize(path, Path(a.heldout), card=Path(a.out), bench=bench, extra=extra)
         print(json.dumps(summary, indent=2))
         return 0
-    if not a.eval:
-        p.error("give --heldout DIR or --eval JSON")
     net, meta = load_weights(path)
-    evaluation = json.loads(Path(a.eval).read_text())
-    Path(a.out).write_text(render_card(path, meta, net.num_parameters(), evaluation, bench))
+    if a.eval:
+        evaluation = json.loads(Path(a.eval).read_text())
+    elif "heldout_summary" in meta:
+        evaluation = meta["heldout_summary"]
+    else:
+        p.error("give --heldout DIR or --eval JSON (the weights record no held-out evaluation)")
+    notes = a.note or meta.get("notes", [])
+    Path(a.out).write_text(render_card(path, meta, net.num_parameters(), evaluation, bench, notes=notes))
     return 0
 
 

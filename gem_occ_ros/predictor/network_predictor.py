@@ -9,7 +9,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - the torch idiom
 
-from gem_occ_ros.errors import InputError, WeightsError
+from gem_occ_ros.errors import ConfigError, InputError, WeightsError
 from gem_occ_ros.predictor.base import LocalPredictor, labels_to_evidence
 from gem_occ_ros.predictor.config import PredictorConfig
 from gem_occ_ros.predictor.depth import clean_depth
@@ -108,7 +108,7 @@ class NetworkPredictor(LocalPredictor):
 
     def __init__(self, cfg: PredictorConfig) -> None:
         if cfg.mode not in ("rgbd", "rgb"):
-            raise InputError(f"NetworkPredictor: mode {cfg.mode!r} is not a network mode")
+            raise ConfigError(f"predictor.mode: {cfg.mode!r} is not a network mode (rgbd, rgb)")
         self.cfg = cfg
         self.mode = cfg.mode
         self.weights_path = resolve_weights(cfg.weights)
