@@ -24,7 +24,7 @@ from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory, Scope
 from gem_occ_ros.types import LocalEvidence, QueryResult
 
-__all__ = ["HierarchicalMapper", "load_hierarchical_map"]
+__all__ = ["HierarchicalMapper", "load_hierarchical_map", "write_hierarchical_map"]
 
 
 class HierarchicalMapper(Mapper):
@@ -86,23 +86,30 @@ class HierarchicalMapper(Mapper):
     def save(self, path: str | Path) -> None:
         """Write the map: the hierarchy's state plus flat arrays that ``core.load_map`` reads."""
         with self._lock:
-            h = self.hierarchy
-            header, arrays = h.state()
-            flat = _flat_arrays(h)
-            arrays.update({f"g_{k}": v for k, v in flat["gaussians"].items()})
-            store = GaussianStore.from_arrays(flat["gaussians"], cell_size=self.cfg.hash_cell)
-            arrays.update({f"h_{k}": v for k, v in store.hash_state().items()})
-            arrays.update({f"f_{k}": v for k, v in flat["free"].items()})
-            write_map_file(
-                path,
-                {
-                    "config": self.config.to_dict(),
-                    "counts": {"gaussians": len(flat["gaussians"]["mu"]), "free_voxels": len(flat["free"]["keys"])},
-                    "state": {"frames": self.frames, "cursor": 0},
-                    "hierarchy": header,
-                },
-                arrays,
-            )
+            write_hierarchical_map(path, self.config, self.hierarchy, frames=self.frames)
+
+
+def write_hierarchical_map(
+    path: str | Path, config: MapperConfig, memory: HierarchicalMemory, *, frames: int | None = None
+) -> None:
+    """Write ``memory`` as a map file: its state (section ``hierarchy``, arrays ``hier_*``) and the flat
+    ``g_* / h_* / f_*`` arrays of all its Gaussians and free space, so a flat Mapper reads it too."""
+    header, arrays = memory.state()
+    flat = _flat_arrays(memory)
+    arrays.update({f"g_{k}": v for k, v in flat["gaussians"].items()})
+    store = GaussianStore.from_arrays(flat["gaussians"], cell_size=config.mapper.hash_cell)
+    arrays.update({f"h_{k}": v for k, v in store.hash_state().items()})
+    arrays.update({f"f_{k}": v for k, v in flat["free"].items()})
+    write_map_file(
+        path,
+        {
+            "config": config.to_dict(),
+            "counts": {"gaussians": len(flat["gaussians"]["mu"]), "free_voxels": len(flat["free"]["keys"])},
+            "state": {"frames": memory.frames if frames is None else frames, "cursor": 0},
+            "hierarchy": header,
+        },
+        arrays,
+    )
 
 
 def _flat_arrays(h: HierarchicalMemory) -> dict[str, dict[str, np.ndarray]]:

@@ -880,6 +880,16 @@ class HierarchicalMemory:
         return header, arrays
 
     @classmethod
+    def from_flat(cls, config: Any, store: GaussianStore, free: FreeSpaceCache) -> HierarchicalMemory:
+        """A hierarchy built from a flat map (its Gaussians and free space), segmented into rooms now."""
+        mem = cls(config)
+        mem.cache = store.copy()
+        mem.free = FreeSpaceCache.from_arrays(free.arrays(), voxel=mem.cfg.free_voxel)
+        mem._reset_free_bounds(mem.free.arrays()["keys"])
+        mem.resegment()
+        return mem
+
+    @classmethod
     def from_state(cls, config: Any, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> HierarchicalMemory:
         """Inverse of :meth:`state`; MapFormatError when parts are missing."""
         mem = cls(config)
