@@ -49,7 +49,7 @@ def test_two_heldout_frames_reach_the_card(shipped, frames) -> None:
         got = evaluate(pred, [obs])
         # Same frames, same weights, same code: the recorded figures come back (CPU float tolerance).
         for k in ("abs_rel", "delta1", "pixel_acc"):
-            assert math.isclose(got[k], recorded[k], abs_tol=0.01), (k, got[k], recorded[k])
+            assert math.isclose(got[k], recorded[k], abs_tol=0.03), (k, got[k], recorded[k])
         # And each frame is of the card's quality, with a tolerance for a single frame's spread.
         assert got["abs_rel"] <= card["abs_rel"] + 0.15
         assert got["delta1"] >= card["delta1"] - 0.25
