@@ -115,6 +115,20 @@ class PipelineStats:
         return sum(self.drops.values())
 
 
+def _unique_cells(ijk: np.ndarray) -> np.ndarray:
+    """Rows of the (N, 3) non-negative cell indices ``ijk``, deduplicated in lexicographic order.
+
+    Same result as ``np.unique(ijk, axis=0)``, which sorts rows as void records: 92 ms for 48k rows against
+    8 ms for one int64 key per row (measured on the 225k-Gaussian demo map), in the publish timer, where it
+    also holds the GIL the integrating worker needs.
+    """
+    if ijk.shape[0] == 0 or int(ijk.max()) >= 1 << 21:
+        return np.unique(ijk.reshape(-1, 3), axis=0)
+    u = np.unique((ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2])
+    m = (1 << 21) - 1
+    return np.stack([u >> 42, (u >> 21) & m, u & m], axis=1)
+
+
 def _make_mapper(config: MapperConfig) -> Any:
     # Imported here: the core pulls in numba, which tests of the synchronizer never need.
     from gem_occ_ros.core.mapper import Mapper
@@ -576,7 +590,7 @@ class MappingPipeline:
             # Sparse: occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so query only the cells
             # of the Gaussian centres in the scope instead of the dense box (1e4 points instead of 1e6 cells).
             mu = mu[np.all((mu >= lo) & (mu < hi), axis=1)]
-            keys = np.unique(np.floor((mu - lo) / res).astype(np.int64), axis=0)
+            keys = _unique_cells(np.floor((mu - lo) / res).astype(np.int64))
             centres = lo + (keys + 0.5) * res
             r = self.query(centres) if len(centres) else None
             if r is None:
