@@ -531,7 +531,9 @@ class HierarchicalMemory:
                 continue
             own = self.owner(g.centres())
             moved = (own != sid) & (own > 0) & np.isin(own, list(self.submaps))
-            if moved.any():
+            # A few Gaussians on a boundary that flickers between segmentations stay where they are (queries
+            # see both sides anyway); a real change of ownership (split, merge, a grown room) moves them.
+            if moved.sum() > max(50, 0.02 * g.n):
                 self._move_out(sid, own, moved)
         counts = np.bincount(self.owner(self.cache.mu), minlength=self._next_id) if self.cache.n else None
         for sid, sm in self.submaps.items():

@@ -91,9 +91,13 @@ class Segmentation:
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Segment label (0 = none, outside the grid) of each (N, 3) point."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        idx = np.floor(pts / self.voxel).astype(np.int64) - self.origin
-        shape = np.asarray(self.owner.shape)
-        inside = np.all((idx >= 0) & (idx < shape), axis=1)
+        idx = np.floor(pts * (1.0 / self.voxel)).astype(np.int64) - self.origin
+        nx, ny, nz = self.owner.shape
+        # Per-axis compares: np.all(axis=1) on (N, 3) is several times slower.
+        inside = (
+            (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
+            & (idx[:, 2] >= 0) & (idx[:, 2] < nz)
+        )  # fmt: skip
         out = np.zeros(len(pts), dtype=np.int32)
         i = idx[inside]
         out[inside] = self.owner[i[:, 0], i[:, 1], i[:, 2]]
