@@ -133,3 +133,17 @@ def test_save_load_keeps_the_graph(mapped_loop, tmp_path, room_scene):
     pts = sample_points(lo, hi, 3000, seed=3)
     assert np.array_equal(mem2.query(pts).state, mem.query(pts).state)
     assert np.array_equal(mem2.owner(pts), mem.owner(pts))
+
+
+def test_budget_coarsen_policy_shrinks_the_oldest_submaps(mapped_loop, room_scene):
+    mem = copy.deepcopy(mapped_loop[0])
+    mem._deactivate(*[sid for sid in mem.submaps if sid != mem.current])
+    n0, b0 = mem.num_gaussians, mem.memory_bytes()
+    mem.hcfg.budget_policy = "coarsen"
+    mem.hcfg.memory_budget_mb = 1e-3
+    mem._enforce_budget()
+    assert any(e[0] == "coarsen" for e in mem.events)
+    assert mem.num_gaussians < n0 and mem.memory_bytes() < b0
+    lo, hi = room_scene.bounds(margin=0.0)
+    pts = sample_points(lo, hi, 3000, seed=4)
+    assert np.mean(mem.query(pts).state == mapped_loop[0].query(pts).state) > 0.95
