@@ -99,6 +99,19 @@ def _relink(mu, cell_of, nxt, keys, heads, moved, inv_cell):
     return n_moved
 
 
+@nb.njit(cache=True, nogil=True)
+def _compact_rows(arr, keep):
+    # In place, order kept: one pass and no temporary, where arr[:m] = arr[:n][keep] makes a full copy first.
+    w = 0
+    for r in range(keep.shape[0]):
+        if keep[r]:
+            if w != r:
+                for c in range(arr.shape[1]):
+                    arr[w, c] = arr[r, c]
+            w += 1
+    return w
+
+
 class GaussianStore:
     """Memory Gaussians (SoA) and their spatial hash; a partition of a map can be a store of its own.
 
@@ -305,7 +318,7 @@ class GaussianStore:
         keep[idx] = False
         m = int(keep.sum())
         for arr in (*self._a.values(), self._prec):
-            arr[:m] = arr[: self.n][keep]
+            _compact_rows(arr.reshape(arr.shape[0], -1), keep)
         self.n = m
         self.rebuild_hash()
         return int(idx.size)
