@@ -43,7 +43,7 @@ gem_occ:
       prune_min_obs: 3
       tau_occ: 0.5
       query_cutoff: 3.0
-      num_threads: 2
+      num_threads: 2                # numba threads; OpenMP waits passively (gem_occ_ros/__init__.py)
     predictor:
       mode: oracle                 # rgbd | rgb | oracle
       weights: ""                  # empty = weights shipped in the package

@@ -84,7 +84,14 @@ class CoreConfig(ConfigSection):
     # --- query (B.2)
     tau_occ: float = param(0.5, "OCCUPIED when P_occ > tau_occ", min=0.0, max=1.0)
     query_cutoff: float = param(3.0, "Gaussians contribute within this Mahalanobis radius (sigmas)", min=1.0, max=6.0)
-    num_threads: int = param(2, "numba threads for the core kernels", min=1, max=64)
+    # 2 on the 2-core target: with OpenMP's passive wait (set in gem_occ_ros/__init__.py) 2 threads beat 1 when
+    # the machine is quiet (29-31 vs 38 ms/frame, load 1.6) and tie with it at load 4-5 (42-72 vs 56-63 ms).
+    num_threads: int = param(
+        2,
+        "numba threads for the core kernels (OpenMP layer, passive wait: idle workers sleep instead of spinning)",
+        min=1,
+        max=64,
+    )
 
     def validate(self, *, prefix: str = "") -> None:
         if self.logodds_min >= self.logodds_max:
