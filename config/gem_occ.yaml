@@ -42,6 +42,7 @@ gem_occ:
       prune_entropy: 0.95
       prune_min_obs: 3
       tau_occ: 0.5
+      box_sample_resolution: 0.05  # coarser box queries are evaluated on sub-cells of this size
       query_cutoff: 3.0
       num_threads: 2                # numba threads; OpenMP waits passively (gem_occ_ros/__init__.py)
     predictor:

@@ -83,6 +83,13 @@ class CoreConfig(ConfigSection):
     prune_min_obs: int = param(3, "Observations a Gaussian needs before the entropy rule applies", min=1)
     # --- query (B.2)
     tau_occ: float = param(0.5, "OCCUPIED when P_occ > tau_occ", min=0.0, max=1.0)
+    box_sample_resolution: float = param(
+        0.05,
+        "Box queries coarser than this are evaluated on sub-cells of at most this size; a cell is OCCUPIED if any "
+        "sub-cell is (thin surfaces survive coarse grids), FREE if most sub-cells are free",
+        min=0.005,
+        max=1.0,
+    )
     query_cutoff: float = param(3.0, "Gaussians contribute within this Mahalanobis radius (sigmas)", min=1.0, max=6.0)
     # 2 on the 2-core target: with OpenMP's passive wait (set in gem_occ_ros/__init__.py) 2 threads beat 1 when
     # the machine is quiet (29-31 vs 38 ms/frame, load 1.6) and tie with it at load 4-5 (42-72 vs 56-63 ms).

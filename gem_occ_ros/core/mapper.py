@@ -64,6 +64,15 @@ class Mapper:
             ``gem_occ_ros.predictor.get_predictor(config.predictor)`` on first use.
     """
 
+    def __new__(cls, config: MapperConfig | None = None, *, predictor: Any = None) -> Mapper:
+        # The public Mapper(cfg) is hierarchical when the configuration says so (the default); the flat
+        # memory stays available as ``hierarchy.enabled: false``. Imported here: the hierarchy imports the core.
+        if cls is Mapper and (config or MapperConfig()).hierarchy.enabled:
+            from gem_occ_ros.hierarchy.mapper import HierarchicalMapper
+
+            return super().__new__(HierarchicalMapper)
+        return super().__new__(cls)
+
     def __init__(self, config: MapperConfig | None = None, *, predictor: Any = None) -> None:
         if config is not None and not isinstance(config, MapperConfig):
             raise ConfigError(f"config: expected a MapperConfig, got {type(config).__name__}")
@@ -180,6 +189,11 @@ class Mapper:
     def num_gaussians(self) -> int:
         return self.store.n
 
+    def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+        """(min, max) corners of the mapped Gaussians widened by ``sigmas`` std-devs; None while empty."""
+        with self._lock:
+            return self.store.bounds(sigmas=sigmas)
+
     def memory_bytes(self) -> int:
         """Bytes of the Gaussian store (with its hash) and the free-space cache."""
         return self.store.memory_bytes() + self.free.memory_bytes()
@@ -226,6 +240,10 @@ def load_map(path: str | Path, *, predictor: Any = None) -> Mapper:
         cfg = MapperConfig.from_dict(head["config"])
     except (ConfigError, KeyError, TypeError) as exc:
         raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
+    if "hierarchy" in head and cfg.hierarchy.enabled:
+        from gem_occ_ros.hierarchy.mapper import hierarchical_mapper_from_file
+
+        return hierarchical_mapper_from_file(path, cfg, head, arrays, predictor=predictor)
     n = int(head.get("counts", {}).get("gaussians", -1))
     names = [f"g_{k}" for k in FIELDS] + [f"h_{k}" for k in _HASH] + [f"f_{k}" for k in ("keys", "counts", "masks")]
     missing = [k for k in names if k not in arrays]
@@ -235,6 +253,8 @@ def load_map(path: str | Path, *, predictor: Any = None) -> Mapper:
         a = arrays[f"g_{k}"]
         if a.shape != (n, *shape) or a.dtype != np.dtype(dt):
             raise MapFormatError(f"{path}: array g_{k} has shape {a.shape} {a.dtype}, expected {(n, *shape)} {dt}")
+    # The flat arrays (every file has them, hierarchical ones too) load into the flat memory.
+    cfg.hierarchy.enabled = False
     m = Mapper(cfg, predictor=predictor)
     try:
         m.store = GaussianStore.from_state(

@@ -208,8 +208,16 @@ def query_box(
     resolution: float,
     cfg: CoreConfig,
 ) -> tuple[tuple[int, int, int], QueryResult]:
-    """Dense query on the grid of cells bbox_min + (i+0.5, j+0.5, k+0.5) res; flat index (i*ny + j)*nz + k."""
+    """Dense query on the grid of cells bbox_min + (i+0.5, j+0.5, k+0.5) res; flat index (i*ny + j)*nz + k.
+
+    Cells coarser than ``cfg.box_sample_resolution`` are evaluated on s^3 sub-cells (s = ceil(res / that))
+    and reduced: sampling a coarse cell only at its centre would miss a surface whose Gaussians (a few cm
+    wide) lie off-centre, so a 0.1 m grid of a mapped wall would read empty.
+    """
     shape = box_shape(bbox_min, bbox_max, resolution)
+    sub = math.ceil(float(resolution) / cfg.box_sample_resolution - 1e-6)
+    if sub > 1:
+        return shape, _query_box_supersampled(store, free, bbox_min, shape, float(resolution), sub, cfg)
     bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
     nx, ny, nz = shape
     ncell = nx * ny * nz
@@ -232,3 +240,51 @@ def query_box(
         is_free = np.zeros(ncell, bool)
     state, label = _states(p_occ, label, is_free, cfg.tau_occ)
     return shape, QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
+
+
+# Bound on the sub-cells evaluated at once by a supersampled box query (memory of the splat accumulators).
+_SUB_CHUNK_CELLS = 4_000_000
+
+
+def _query_box_supersampled(
+    store: GaussianStore,
+    free: FreeSpaceCache | None,
+    bbox_min: np.ndarray,
+    shape: tuple[int, int, int],
+    resolution: float,
+    sub: int,
+    cfg: CoreConfig,
+) -> QueryResult:
+    nx, ny, nz = shape
+    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
+    fine = resolution / sub
+    out_state = np.empty((nx, ny, nz), np.uint8)
+    out_label = np.empty((nx, ny, nz), np.uint8)
+    out_p = np.empty((nx, ny, nz), np.float32)
+    out_lp = np.empty((nx, ny, nz), np.float32)
+    # x-slabs of whole coarse cells, so every coarse cell is reduced from all its sub-cells at once.
+    per_x = ny * nz * sub**3
+    step = max(1, _SUB_CHUNK_CELLS // per_x)
+    for i0 in range(0, nx, step):
+        i1 = min(nx, i0 + step)
+        lo = bmin + np.array([i0 * resolution, 0.0, 0.0])
+        hi = lo + np.array([(i1 - i0) * resolution, ny * resolution, nz * resolution])
+        fshape, r = query_box(store, free, lo, hi, fine, cfg)
+        # The fine grid can be one cell longer per axis from rounding; keep exactly sub cells per coarse cell.
+        n = (i1 - i0, ny, nz)
+        blocks = [
+            a.reshape(fshape)[: n[0] * sub, : n[1] * sub, : n[2] * sub]
+            .reshape(n[0], sub, n[1], sub, n[2], sub)
+            .transpose(0, 2, 4, 1, 3, 5)
+            .reshape(*n, sub**3)
+            for a in (r.state, r.label, r.p_occ, r.label_prob)
+        ]
+        st, lab, p, lp = blocks
+        best = np.argmax(p, axis=-1)[..., None]
+        occupied = (st == STATE_OCCUPIED).any(axis=-1)
+        mostly_free = (st == STATE_FREE).sum(axis=-1) * 2 >= sub**3
+        out_p[i0:i1] = np.take_along_axis(p, best, axis=-1)[..., 0]
+        out_lp[i0:i1] = np.take_along_axis(lp, best, axis=-1)[..., 0]
+        out_label[i0:i1] = np.where(occupied, np.take_along_axis(lab, best, axis=-1)[..., 0], 0)
+        out_state[i0:i1] = np.where(occupied, STATE_OCCUPIED, np.where(mostly_free, STATE_FREE, STATE_UNKNOWN))
+    return QueryResult(state=out_state.ravel(), label=out_label.ravel(), p_occ=out_p.ravel(), label_prob=out_lp.ravel())

@@ -24,7 +24,7 @@ from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory, Scope
 from gem_occ_ros.types import LocalEvidence, QueryResult
 
-__all__ = ["HierarchicalMapper", "load_hierarchical_map", "write_hierarchical_map"]
+__all__ = ["HierarchicalMapper", "hierarchical_mapper_from_file", "load_hierarchical_map", "write_hierarchical_map"]
 
 
 class HierarchicalMapper(Mapper):
@@ -57,6 +57,16 @@ class HierarchicalMapper(Mapper):
     def submap_graph(self) -> BuildingGraph:
         with self._lock:
             return self.hierarchy.submap_graph()
+
+    def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+        """Union of the local cache's bounds and every submap's bounds; None while empty."""
+        with self._lock:
+            boxes = [self.hierarchy.cache.bounds(sigmas=sigmas)]
+            boxes += [(sm.lo, sm.hi) for sm in self.hierarchy.submaps.values() if np.all(sm.hi >= sm.lo)]
+            boxes = [b for b in boxes if b is not None]
+            if not boxes:
+                return None
+            return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
     @property
     def num_gaussians(self) -> int:
@@ -129,9 +139,19 @@ def load_hierarchical_map(path: str | Path, *, predictor: Any = None) -> Hierarc
         cfg = MapperConfig.from_dict(head["config"])
     except (ConfigError, KeyError, TypeError) as exc:
         raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
+    return hierarchical_mapper_from_file(path, cfg, head, arrays, predictor=predictor)
+
+
+def hierarchical_mapper_from_file(
+    path: str | Path, cfg: MapperConfig, head: dict[str, Any], arrays: dict[str, np.ndarray], *, predictor: Any = None
+) -> HierarchicalMapper:
+    """A HierarchicalMapper from the already-read contents of a map file (``core.load_map`` dispatches here)."""
     if "hierarchy" not in head:
         raise MapFormatError(f"{path}: not a hierarchical map (no 'hierarchy' section)")
     m = HierarchicalMapper(cfg, predictor=predictor)
-    m.hierarchy = HierarchicalMemory.from_state(cfg, head["hierarchy"], arrays)
+    try:
+        m.hierarchy = HierarchicalMemory.from_state(cfg, head["hierarchy"], arrays)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise MapFormatError(f"{path}: hierarchy section is invalid: {exc}") from exc
     m.frames = m.hierarchy.frames
     return m

@@ -32,8 +32,7 @@ class MapGrid:
 
 
 def _bounds(mapper: Any) -> tuple[np.ndarray, np.ndarray]:
-    store = getattr(mapper, "store", None)
-    b = store.bounds(sigmas=1.0) if store is not None and hasattr(store, "bounds") else None
+    b = mapper.bounds(sigmas=1.0)
     if b is None:
         raise DataError("the map is empty: nothing to draw")
     return np.asarray(b[0], float), np.asarray(b[1], float)

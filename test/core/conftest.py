@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.bench.room import Frame, default_room, evidence_from_frame, room_sequence
-from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.mapper import Mapper
 from gem_occ_ros.labels import NUM_CLASSES
+
+from .core_flat import FLAT
 
 
 def one_hot(label: int, conf: float = 1.0) -> np.ndarray:
@@ -48,7 +49,7 @@ def room_frames_qvga() -> list[Frame]:
 
 @pytest.fixture(scope="session")
 def mapped_room(room_frames_qvga) -> Mapper:
-    m = Mapper(MapperConfig())
+    m = Mapper(FLAT())
     for f in room_frames_qvga:
         m.integrate_evidence([evidence_from_frame(f)])
     return m

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.bench.room import Box, Frame, Scene, evidence_from_frame, intrinsics, look_at
-from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.mapper import Mapper
@@ -15,6 +14,7 @@ from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import LocalEvidence
 
 from .conftest import iso
+from .core_flat import FLAT
 
 W, H = 160, 120
 
@@ -81,7 +81,7 @@ def test_free_cache_marks_before_hit_only():
 
 def test_floater_seen_through_is_removed():
     scene = Scene(np.zeros(3), np.array([5.0, 4.0, 2.8]))
-    m = Mapper(MapperConfig())
+    m = Mapper(FLAT())
     floater = np.array([2.5, 2.0, 1.3])
     # One corrupted frame: a patch of depth put 1.5 m in front of the camera, right at the floater.
     f0 = _frame(scene, [1.0, 2.0, 1.3], floater)
@@ -106,7 +106,7 @@ def _front_views(scene, n=5):
 
 
 def test_box_hidden_behind_wall_stays_occupied(partition_scene):
-    m = Mapper(MapperConfig())
+    m = Mapper(FLAT())
     back = _frame(partition_scene, [4.6, 1.5, 1.2], [3.5, 1.5, 0.3])
     m.integrate_evidence([evidence_from_frame(back)])
     face = np.array([[3.7, y, z] for y in np.linspace(1.35, 1.65, 5) for z in np.linspace(0.1, 0.5, 5)])
@@ -126,7 +126,7 @@ def test_box_hidden_behind_wall_stays_occupied(partition_scene):
 
 
 def test_behind_first_hit_is_unknown_never_free(partition_scene):
-    m = Mapper(MapperConfig())
+    m = Mapper(FLAT())
     for f in _front_views(partition_scene):
         m.integrate_evidence([evidence_from_frame(f)])
     rng = np.random.default_rng(0)

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.bench.room import Frame, evidence_from_frame, room_sequence
-from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.mapper import Mapper
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_OCCUPIED
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup
+
+from .core_flat import FLAT
 
 
 class DepthLabelPredictor:
@@ -31,7 +32,7 @@ def _obs(f: Frame) -> Observation:
 
 
 def test_integrate_through_predictor(room_frames):
-    m = Mapper(MapperConfig(), predictor=DepthLabelPredictor())
+    m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     st = m.integrate(_obs(room_frames[0]))
     assert st.inserted > 0 and st.num_gaussians == m.num_gaussians > 0
     assert {"evidence", "free_space", "match_fuse", "maintenance", "predictor", "total"} <= set(st.ms)
@@ -42,13 +43,13 @@ def test_integrate_through_predictor(room_frames):
 
 
 def test_default_predictor_is_built_from_config(room_frames):
-    m = Mapper(MapperConfig())
+    m = Mapper(FLAT())
     m.integrate(_obs(room_frames[0]))
     assert m.num_gaussians > 0 and m.predictor.mode == "oracle"
 
 
 def test_bad_observation_changes_nothing(room_frames):
-    m = Mapper(MapperConfig(), predictor=DepthLabelPredictor())
+    m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     m.integrate(_obs(room_frames[0]))
     before = (m.num_gaussians, m.frames, m.store.logodds.copy())
     bad = _obs(room_frames[1])
@@ -65,13 +66,13 @@ def test_bad_observation_changes_nothing(room_frames):
 
 
 def test_group_is_one_observation(room_frames):
-    m = Mapper(MapperConfig(), predictor=DepthLabelPredictor())
+    m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     st = m.integrate(ObservationGroup([_obs(room_frames[0]), _obs(room_frames[6])]))
     assert m.frames == 1 and st.evidence == 2 * room_frames[0].depth.size
 
 
 def test_reset(room_frames):
-    m = Mapper(MapperConfig(), predictor=DepthLabelPredictor())
+    m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     m.integrate(_obs(room_frames[0]))
     m.reset()
     assert m.num_gaussians == 0 and m.frames == 0 and len(m.free) == 0
@@ -79,7 +80,7 @@ def test_reset(room_frames):
 
 
 def test_query_while_integrating_from_another_thread(room_frames):
-    m = Mapper(MapperConfig(), predictor=DepthLabelPredictor())
+    m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     errors: list[Exception] = []
 
     def run():
@@ -104,7 +105,7 @@ def test_rigid_transform_of_scene_changes_only_the_frame(scene):
     G[:3, 3] = (1.2, -2.4, 0.6)
     frames = room_sequence(scene, n_frames=8, width=160, height=120)
     moved = scene.transformed(G)
-    a, b = Mapper(MapperConfig()), Mapper(MapperConfig())
+    a, b = Mapper(FLAT()), Mapper(FLAT())
     for f in frames:
         a.integrate_evidence([evidence_from_frame(f)])
         T = G @ f.T
@@ -124,7 +125,7 @@ def test_cached_precisions_match_the_covariances(room_frames):
     # merge, removal): after integrating and maintaining they must equal a full recomputation, bit for bit.
     from gem_occ_ros.core.gaussian_math import precisions
 
-    m = Mapper(MapperConfig(), predictor=None)
+    m = Mapper(FLAT(), predictor=None)
     for f in room_frames[:6]:
         m.integrate_evidence(evidence_from_frame(f))
     m.maintain()

@@ -119,3 +119,28 @@ def test_room_free_inside_never_outside(mapped_room, scene):
     dist = np.maximum(scene.lo - out, out - scene.hi).max(axis=1)
     out = out[dist > 0.05]
     assert not np.any(mapped_room.query(out).state == STATE_FREE)
+
+
+@pytest.mark.parametrize("res", [0.1, 0.2])
+def test_coarse_box_keeps_a_thin_wall_that_centre_sampling_misses(res):
+    # A wall of 1.5 cm Gaussians at x = 0.005: >= 3 sigma from every 0.1 / 0.2 m cell centre.
+    cfg = CoreConfig()
+    s = GaussianStore(cfg.hash_cell)
+    ys, zs = np.meshgrid(np.arange(0.0, 0.4, 0.02), np.arange(0.0, 0.4, 0.02), indexing="ij")
+    n = ys.size
+    s.append(
+        mu=np.stack([np.full(n, 0.005), ys.ravel(), zs.ravel()], axis=1),
+        cov=np.repeat(iso(0.015)[None], n, axis=0),
+        logodds=np.full(n, 2.0),
+        prob=np.repeat(one_hot(3)[None], n, axis=0),
+    )
+    lo, hi = np.array([-0.2, 0.0, 0.0]), np.array([0.2, 0.4, 0.4])
+    shape, r = query_box(s, None, lo, hi, res, cfg)
+    state = r.state.reshape(shape)
+    wall_i = int((0.005 - lo[0]) // res)
+    assert (state[wall_i] == STATE_OCCUPIED).all(), "the coarse cells holding the wall must be occupied"
+    assert (r.label.reshape(shape)[wall_i] == 3).all()
+    assert (np.delete(state, wall_i, axis=0) != STATE_OCCUPIED).all(), "cells away from the wall stay empty"
+    # Centre sampling alone (what a point query at the cell centres sees) finds nothing there.
+    centres = box_centres(lo, shape, res)
+    assert (query_points(s, None, centres, cfg).state != STATE_OCCUPIED).all()

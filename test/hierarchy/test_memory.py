@@ -64,15 +64,16 @@ def test_queries_match_the_flat_memory(mapped_loop, flat_loop, room_scene):
     occ_a, occ_b = a.state == STATE_OCCUPIED, b.state == STATE_OCCUPIED
     assert np.mean(a.state == b.state) > 0.97
     assert np.sum(occ_a & occ_b) / max(np.sum(occ_a | occ_b), 1) > 0.85
-    # Dense box, streamed submap by submap, against the flat dense query.
-    shape, rb = mem.query_box(lo, hi, 0.1)
-    shape_f, rf = flat_loop.query_box(lo, hi, 0.1)
+    # Dense box, streamed submap by submap, against the flat dense query (at the native sampling, where a
+    # cell is its centre; coarser boxes reduce sub-cells, see core.query).
+    shape, rb = mem.query_box(lo, hi, 0.05)
+    shape_f, rf = flat_loop.query_box(lo, hi, 0.05)
     assert shape == shape_f
     ob, of = rb.state == STATE_OCCUPIED, rf.state == STATE_OCCUPIED
     assert np.sum(ob & of) / np.sum(ob | of) > 0.85
     assert np.mean(rb.state == rf.state) > 0.97
     # Points and dense box agree with each other.
-    centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.1
+    centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.05
     assert np.mean(mem.query(centres).state == rb.state) > 0.99
 
 
