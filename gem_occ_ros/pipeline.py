@@ -579,12 +579,11 @@ class MappingPipeline:
         lo, hi = box
         res = self.config.node.publish_resolution
         with self.map_lock:
-            mu = getattr(getattr(self._mapper, "store", None), "mu", None)
-            mu = None if mu is None else np.array(mu, dtype=np.float64)
+            fn = getattr(self._mapper, "centres_in_box", None)  # test doubles of the mapper may not have one
+            mu = fn(lo, hi) if callable(fn) else None
         if mu is not None:
             # Sparse: occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so query only the cells
             # of the Gaussian centres in the scope instead of the dense box (1e4 points instead of 1e6 cells).
-            mu = mu[np.all((mu >= lo) & (mu < hi), axis=1)]
             keys = _unique_cells(np.floor((mu - lo) / res).astype(np.int64))
             centres = lo + (keys + 0.5) * res
             r = self.query(centres) if len(centres) else None

@@ -194,6 +194,12 @@ class Mapper:
         with self._lock:
             return self.store.bounds(sigmas=sigmas)
 
+    def centres_in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """(N, 3) float64 centres of the Gaussians inside [lo, hi): where occupied cells can be."""
+        with self._lock:
+            mu = self.store.mu.astype(np.float64)
+        return mu[np.all((mu >= lo) & (mu < hi), axis=1)]
+
     def memory_bytes(self) -> int:
         """Bytes of the Gaussian store (with its hash) and the free-space cache."""
         return self.store.memory_bytes() + self.free.memory_bytes()

@@ -68,6 +68,17 @@ class HierarchicalMapper(Mapper):
                 return None
             return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
+    def centres_in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Centres in [lo, hi) from the local cache and every inactive submap whose bounds touch the box."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        with self._lock:
+            parts = [self.hierarchy.cache.mu.astype(np.float64)]
+            for sm in self.hierarchy.submaps.values():
+                if sm.gaussians is not None and sm.touches(lo, hi):
+                    parts.append(sm.gaussians.select(lo, hi, fields=("mu",))["mu"].astype(np.float64))
+        mu = np.concatenate(parts)
+        return mu[np.all((mu >= lo) & (mu < hi), axis=1)]
+
     @property
     def num_gaussians(self) -> int:
         return self.hierarchy.num_gaussians

@@ -111,11 +111,16 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     assert rb.success, rb.message
     nx, ny, nz = (int(v) for v in rb.grid_shape)
     assert (nx, ny, nz) == (25, 20, 13)
-    idx = np.array([[0, 10, 6], [12, 10, 6], [24, 3, 1], [7, 19, 12]])
+    idx = np.array([[0, 10, 6], [12, 10, 6], [24, 3, 1], [7, 19, 12], [3, 10, 6]])
     centres = lo + (idx + 0.5) * res
     flat = (idx[:, 0] * ny + idx[:, 1]) * nz + idx[:, 2]
     rp = client.query_points(centres)
-    np.testing.assert_array_equal(np.asarray(rb.state)[flat], np.asarray(rp.state))
+    # A 0.2 m cell that holds a wall is OCCUPIED even though its centre, 10 cm off the wall, is free space;
+    # cells with no surface in them read as their centre does.
+    box_state = np.asarray(rb.state)[flat]
+    surface = ROOM.ground_truth(centres, margin=res / 2 + 1e-3)[0] == STATE_OCCUPIED
+    assert surface[0] and box_state[0] == STATE_OCCUPIED  # the wall at x = 0
+    np.testing.assert_array_equal(box_state[~surface], np.asarray(rp.state)[~surface])
     assert np.asarray(rb.state)[(12 * ny + 10) * nz + 6] == STATE_FREE  # the room centre
     # Refusals: too many cells, bad resolution, a frame without TF.
     big = client.query_box([0, 0, 0], [50, 40, 26], 0.01)
