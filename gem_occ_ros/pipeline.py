@@ -19,7 +19,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,12 +28,13 @@ import numpy as np
 import msg_adapters as ma
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError, InputError
+from gem_occ_ros.hierarchy.graph import SubmapNode
 from gem_occ_ros.labels import STATE_OCCUPIED
 from gem_occ_ros.sync import CameraFrame, StampSynchronizer, SyncedGroup
 from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
 from gem_occ_ros.types import Observation, ObservationGroup, QueryResult
 
-__all__ = ["MappingPipeline", "PipelineStats", "RateLimitedLog", "SubmapInfo"]
+__all__ = ["MappingPipeline", "PipelineStats", "RateLimitedLog"]
 
 _NS = 1_000_000_000
 _log = logging.getLogger("gem_occ_ros.pipeline")
@@ -58,21 +59,6 @@ class RateLimitedLog:
         self._emit(
             message + (f" ({n} more like this in the last {now - last:.0f} s)" if n and last is not None else "")
         )
-
-
-@dataclass
-class SubmapInfo:
-    """One submap for ``gem_occ/submap_graph`` (a plain mirror of gem_occ_interfaces/msg/Submap)."""
-
-    id: int
-    bounds_min: tuple[float, float, float]
-    bounds_max: tuple[float, float, float]
-    num_gaussians: int
-    anchor: np.ndarray = field(default_factory=lambda: np.eye(4))
-    floor_level: int = 0
-    explored_area: float = 0.0
-    last_update_ns: int = 0
-    active: bool = True
 
 
 @dataclass
@@ -623,13 +609,14 @@ class MappingPipeline:
         lo, hi = b if b is not None else (np.zeros(3), np.zeros(3))
         anchor = np.eye(4)
         anchor[:3, 3] = 0.5 * (lo + hi)
-        single = SubmapInfo(
+        single = SubmapNode(
             id=0,
             bounds_min=tuple(float(v) for v in lo),
             bounds_max=tuple(float(v) for v in hi),
             num_gaussians=n,
             anchor=anchor,
             last_update_ns=self.last_stamp_ns,
+            active=True,
         )
         return [single], [], 0
 
