@@ -37,6 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip", type=int, default=5, help="first frames left out of the statistics")
     parser.add_argument("--no-octomap", action="store_true", help="skip the OctoMap comparison")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--memory",
+        choices=("flat", "hierarchical"),
+        default="flat",
+        help="memory under test: the flat core (this benchmark's subject) or the hierarchy on top of it",
+    )
     parser.add_argument("--json", default="out/bench/core.json", help="where to write the results")
 
 
@@ -102,9 +108,10 @@ def _octomap(frames, stride: int, max_range: float, skip: int) -> dict[str, Any]
     return {"ms": _stat(times[skip:]), "memory_mb": tree.memoryUsage() / 1e6, "nodes": int(tree.size())}
 
 
-def _gem(frames, stride: int, skip: int) -> tuple[Mapper, dict[str, Any]]:
+def _gem(frames, stride: int, skip: int, *, memory: str = "flat") -> tuple[Mapper, dict[str, Any]]:
     cfg = MapperConfig()
     cfg.mapper.pixel_stride = stride
+    cfg.hierarchy.enabled = memory == "hierarchical"
     m = Mapper(cfg)
     per: dict[str, list[float]] = {k: [] for k in (*STAGES, "total")}
     for ev, _ in frames:
@@ -142,7 +149,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for w, h in sizes:
         frames = _frames(args.scene, args.frames, w, h, args.seed)
         for s in strides:
-            m, gem = _gem(frames, s, args.skip)
+            m, gem = _gem(frames, s, args.skip, memory=args.memory)
             row: dict[str, Any] = {"size": f"{w}x{h}", "stride": s, "gem": gem, "gaussians": m.num_gaussians}
             row["bytes_per_gaussian"] = m.store.bytes_per_gaussian()
             row["memory_mb"] = m.memory_bytes() / 1e6
@@ -167,6 +174,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     return {
         "scene": args.scene,
+        "memory": args.memory,
         "frames": args.frames,
         "skip": args.skip,
         "threads": numba.get_num_threads(),
