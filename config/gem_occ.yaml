@@ -72,6 +72,7 @@ gem_occ:
       max_grid_voxels: 40000000    # cap of the segmentation grid
       level_tolerance: 1.0         # m: floors closer than this share a floor level
       deactivate_after: 6          # observations without evidence before a submap leaves the cache
+      deactivate_per_frame: 1      # at most this many submaps leave the cache per observation (0 = all)
       activate_fraction: 0.05      # share of a frame's points that pages an inactive submap in
       ray_samples: 3               # points per sampled ray that mark touched submaps
       compact_on_deactivate: true  # merge / prune a submap when it leaves the cache

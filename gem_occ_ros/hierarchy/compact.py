@@ -184,6 +184,12 @@ class CompactFree:
     def __len__(self) -> int:
         return len(self.keys)
 
+    def ijk(self, min_count: int = 1) -> np.ndarray:
+        """(M, 3) int64 indices of the voxels with at least ``min_count`` rays."""
+        k = self.keys[self.counts >= min_count]
+        off, m21 = 1 << 20, (1 << 21) - 1
+        return np.stack([((k >> 42) & m21) - off, ((k >> 21) & m21) - off, (k & m21) - off], axis=1)
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Arrays in the form of ``FreeSpaceCache.arrays``."""
         return {"keys": self.keys, "counts": self.counts.astype(np.int64), "masks": self.masks}

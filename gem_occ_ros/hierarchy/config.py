@@ -54,6 +54,13 @@ class HierarchyConfig(ConfigSection):
     deactivate_after: int = param(
         6, "A submap leaves the local cache after this many observations without evidence in it", min=1, max=100000
     )
+    deactivate_per_frame: int = param(
+        1,
+        "At most this many expired submaps leave the cache per observation, none on a re-segmentation "
+        "observation (bounds the per-frame work); 0 = all at once",
+        min=0,
+        max=100000,
+    )
     activate_fraction: float = param(
         0.05,
         "An inactive submap is paged into the cache when this share of a frame's sampled points falls in it "

@@ -93,6 +93,7 @@ class HierarchicalMemory:
         self.submaps: dict[int, Submap] = {}
         self.edges: dict[tuple[int, int], GraphEdge] = {}
         self.seg: Segmentation | None = None
+        self._pending: Segmentation | None = None  # computed, applied on the next observation
         self.seg_ids = np.zeros(1, dtype=np.int32)  # segmentation label -> submap id (0 = none)
         self.region_keys = np.zeros(0, dtype=np.int64)
         self.region_ids = np.zeros(0, dtype=np.int32)
@@ -189,9 +190,9 @@ class HierarchicalMemory:
             st.free_rays += self.free.integrate(ev, cfg, cleaned=c)
             # Bounds of what the active free cache may hold (rays end at the hits).
             cam = np.asarray(ev.T_world_cam, float)[:3, 3]
-            pts = np.vstack([cam[None], b.mu]) if len(b) else cam[None]
-            self._free_lo = np.minimum(self._free_lo, pts.min(axis=0) - self.free.voxel)
-            self._free_hi = np.maximum(self._free_hi, pts.max(axis=0) + self.free.voxel)
+            lo, hi = _minmax(b.mu) if len(b) else (cam, cam)
+            self._free_lo = np.minimum(self._free_lo, np.minimum(lo, cam) - self.free.voxel)
+            self._free_hi = np.maximum(self._free_hi, np.maximum(hi, cam) + self.free.voxel)
         ms["free_space"] = _lap(t)
 
         t = time.perf_counter()
@@ -211,15 +212,32 @@ class HierarchicalMemory:
         ms["maintenance"] = _lap(t)
 
         t = time.perf_counter()
-        if self.frames == 1 or self.frames % self.hcfg.segment_period == 0:
+        # The re-segmentation is split over two observations (bounded work per frame): the segmentation is
+        # computed on a period observation and applied (ids, reassignment, edges) on the next one.
+        reseg = self._pending is not None
+        if reseg:
+            self._apply_segmentation(self._pending)
+            self._pending = None
+        if self.frames == 1:
             self.resegment()
+            reseg = True
+        elif self.frames % self.hcfg.segment_period == 0:
+            self._pending = self._segment()
+            reseg = True
         self._track_camera(np.asarray(evidences[0].T_world_cam, float)[:3, 3], stamp_ns)
-        expired = [
-            sid
-            for sid in self.active_ids
-            if self.frames - self.submaps[sid].last_touch > self.hcfg.deactivate_after and sid != self.current
-        ]
-        self._deactivate(*expired)
+        expired = sorted(
+            (
+                sid
+                for sid in self.active_ids
+                if self.frames - self.submaps[sid].last_touch > self.hcfg.deactivate_after and sid != self.current
+            ),
+            key=lambda i: (self.submaps[i].last_touch, i),
+        )
+        # Bounded work per frame: no deactivation on a re-segmentation frame, and at most
+        # ``deactivate_per_frame`` submaps (the longest untouched first); the others wait a frame in the cache.
+        if not reseg and expired:
+            k = self.hcfg.deactivate_per_frame
+            self._deactivate(*(expired[:k] if k > 0 else expired))
         self._enforce_budget()
         ms["hierarchy"] = _lap(t)
         ms["total"] = sum(ms.values())
@@ -332,9 +350,9 @@ class HierarchicalMemory:
 
     def _reset_free_bounds(self, keys: np.ndarray) -> None:
         if len(keys):
-            ijk = decode_keys(keys)
-            self._free_lo = ijk.min(axis=0) * self.free.voxel
-            self._free_hi = (ijk.max(axis=0) + 1) * self.free.voxel
+            lo, hi = _minmax(decode_keys(keys))
+            self._free_lo = lo * self.free.voxel
+            self._free_hi = (hi + 1) * self.free.voxel
         else:
             self._free_lo, self._free_hi = np.full(3, np.inf), np.full(3, -np.inf)
 
@@ -404,8 +422,15 @@ class HierarchicalMemory:
     # ------------------------------------------------------------------ segmentation
     def resegment(self) -> None:
         """Re-segment the explored space into rooms; carry ids over, split / merge, move Gaussians."""
-        frees = [self.free.arrays()] + [s.free.to_arrays() for s in self.submaps.values() if s.free is not None]
-        free_ijk = np.concatenate([decode_keys(f["keys"][f["counts"] >= self.cfg.free_min_count]) for f in frees])
+        self._apply_segmentation(self._segment())
+
+    def _segment(self) -> Segmentation | None:
+        """The room segmentation of the current evidence (first half of :meth:`resegment`, changes nothing)."""
+        mc = self.cfg.free_min_count
+        fa = self.free.arrays()
+        frees = [decode_keys(fa["keys"][fa["counts"] >= mc])]
+        frees += [s.free.ijk(mc) for s in self.submaps.values() if s.free is not None]
+        free_ijk = np.concatenate(frees)
         walls = [self._wall_ijk(self.cache.mu, self.cache.logodds)]
         walls += [s.wall_ijk for s in self.submaps.values() if not s.active]
         wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
@@ -420,10 +445,13 @@ class HierarchicalMemory:
         if f > 1:
             # A coarse voxel is free / wall when any of its free-cache voxels is.
             free_ijk, wall_ijk, voxel = free_ijk // f, wall_ijk // f, voxel * f
-        seg = segment_rooms(
+        return segment_rooms(
             free_ijk, wall_ijk, voxel=voxel, door_width=self.hcfg.door_width,
             min_room_area=self.hcfg.min_room_area, min_opening_voxels=self.hcfg.min_opening_voxels,
         )  # fmt: skip
+
+    def _apply_segmentation(self, seg: Segmentation | None) -> None:
+        """Second half of :meth:`resegment`: match ids, move Gaussians, update edges and levels."""
         if seg is None:
             return
         ijk, labels = seg.open_voxels()
@@ -971,6 +999,14 @@ class _QueryArrays:
 
 _TILE = 128
 """Cells per side of a dense-query tile (at most 2M cells evaluated at once)."""
+
+
+def _minmax(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column (min, max) of (N, 3) ``p`` as float64; per column is ~15x faster than ``min(axis=0)``."""
+    return (
+        np.array([p[:, 0].min(), p[:, 1].min(), p[:, 2].min()], dtype=np.float64),
+        np.array([p[:, 0].max(), p[:, 1].max(), p[:, 2].max()], dtype=np.float64),
+    )
 
 
 def _lap(t0: float) -> float:

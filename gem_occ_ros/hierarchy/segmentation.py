@@ -90,18 +90,11 @@ class Segmentation:
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Segment label (0 = none, outside the grid) of each (N, 3) point."""
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        idx = np.floor(pts * (1.0 / self.voxel)).astype(np.int64) - self.origin
-        nx, ny, nz = self.owner.shape
-        # Per-axis compares: np.all(axis=1) on (N, 3) is several times slower.
-        inside = (
-            (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
-            & (idx[:, 2] >= 0) & (idx[:, 2] < nz)
-        )  # fmt: skip
-        out = np.zeros(len(pts), dtype=np.int32)
-        i = idx[inside]
-        out[inside] = self.owner[i[:, 0], i[:, 1], i[:, 2]]
-        return out
+        pts = np.ascontiguousarray(np.asarray(points).reshape(-1, 3))
+        if pts.dtype not in (np.float32, np.float64):
+            pts = pts.astype(np.float64)
+        # One compiled pass (floor, bounds, gather): the numpy version cost ~10 ms per 250k points.
+        return _lookup_kernel(pts, self.owner, np.asarray(self.origin, np.int64), 1.0 / self.voxel)
 
     def open_voxels(self) -> tuple[np.ndarray, np.ndarray]:
         """(flat keys of the labelled open voxels in world indices (M, 3) int64, their labels (M,))."""
@@ -110,6 +103,20 @@ class Segmentation:
 
     def memory_bytes(self) -> int:
         return int(self.owner.nbytes + self.open_labels.nbytes)
+
+
+@nb.njit(cache=True)
+def _lookup_kernel(pts, owner, origin, inv_voxel):
+    n = pts.shape[0]
+    nx, ny, nz = owner.shape
+    out = np.zeros(n, dtype=np.int32)
+    for i in range(n):
+        a = np.int64(np.floor(np.float64(pts[i, 0]) * inv_voxel)) - origin[0]
+        b = np.int64(np.floor(np.float64(pts[i, 1]) * inv_voxel)) - origin[1]
+        c = np.int64(np.floor(np.float64(pts[i, 2]) * inv_voxel)) - origin[2]
+        if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
+            out[i] = owner[a, b, c]
+    return out
 
 
 @nb.njit(cache=True)
