@@ -21,20 +21,23 @@ window, an inactive submap keeps its free voxels as sorted compact arrays (``Com
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, clean_depth
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
-from gem_occ_ros.core.gaussian_math import precisions
+from gem_occ_ros.core.gaussian_math import precisions, quad6
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import box_shape, query_box, query_points
+from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
@@ -94,6 +97,7 @@ class HierarchicalMemory:
         self.edges: dict[tuple[int, int], GraphEdge] = {}
         self.seg: Segmentation | None = None
         self._pending: Segmentation | None = None  # computed, applied on the next observation
+        self._lru: dict[tuple[int, int], tuple[CompactGaussians, GaussianStore]] = {}
         self.seg_ids = np.zeros(1, dtype=np.int32)  # segmentation label -> submap id (0 = none)
         self.region_keys = np.zeros(0, dtype=np.int64)
         self.region_ids = np.zeros(0, dtype=np.int32)
@@ -722,8 +726,51 @@ class HierarchicalMemory:
             if not near:
                 # Only the cache can contribute: query it in place, no copy.
                 return query_points(self.cache, self.free, pts, self.cfg)
+        if scope in (None, "building"):
+            return self._with_free(self._query_accumulated(pts, near), pts, scope)
         store = self._stores_for(pts.min(axis=0), pts.max(axis=0), scope)
         return self._with_free(query_points(store, None, pts, self.cfg), pts, scope)
+
+    def _query_accumulated(self, pts: np.ndarray, near: list[Submap]) -> QueryResult:
+        """Point query summed store by store (the cache in place, each near inactive submap from a small LRU
+        of decoded stores): the same sums as one combined store, without building it per call."""
+        pts = np.ascontiguousarray(pts)
+        n = len(pts)
+        n_c = self.cache.prob.shape[1] if self.cache.n else FIELDS["prob"][0][0]
+        logp, wsum, sem = np.zeros(n), np.zeros(n), np.zeros((n, n_c))
+        m = self.hcfg.query_margin
+        for store, lo, hi in [(self.cache, None, None)] + [(self._decoded(sm), sm.lo - m, sm.hi + m) for sm in near]:
+            if store.n == 0:
+                continue
+            idx = np.arange(n) if lo is None else np.flatnonzero(_in_box(pts, lo, hi))
+            if len(idx) == 0:
+                continue
+            pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
+            _, nxt, keys, heads = store.hash_arrays
+            _accumulate_points(
+                pts, idx, store.mu, store.prec, pi, store.prob, keys, heads, nxt, store.inv_cell,
+                self.cfg.query_cutoff**2, logp, wsum, sem,
+            )  # fmt: skip
+        p_occ = (-np.expm1(logp)).astype(np.float32)
+        best = np.argmax(sem, axis=1)
+        hit = wsum > 0.0
+        label = np.where(hit, best + 1, 0).astype(np.uint8)
+        lprob = np.where(hit, sem[np.arange(n), best] / (wsum + 1e-9), 0.0).astype(np.float32)
+        occ = p_occ > self.cfg.tau_occ
+        state = np.where(occ, STATE_OCCUPIED, STATE_UNKNOWN).astype(np.uint8)
+        return QueryResult(state=state, label=np.where(occ, label, 0).astype(np.uint8), p_occ=p_occ, label_prob=lprob)
+
+    def _decoded(self, sm: Submap) -> GaussianStore:
+        """Decoded store of an inactive submap, kept in a small LRU (keyed by its compact arrays object)."""
+        lru = self._lru
+        key = (sm.id, id(sm.gaussians))
+        st = lru.pop(key, None)
+        if st is None or st[0] is not sm.gaussians:
+            st = (sm.gaussians, sm.gaussians.to_store(self.cfg.hash_cell))  # type: ignore[union-attr]
+        lru[key] = st
+        while sum(v[1].n for v in lru.values()) > _LRU_GAUSSIANS and len(lru) > 1:
+            lru.pop(next(iter(lru)))
+        return st[1]
 
     def _with_free(self, r: QueryResult, pts: np.ndarray, scope: Scope) -> QueryResult:
         """Set FREE where the free space of the scope (active cache and inactive submaps near) says so."""
@@ -995,6 +1042,38 @@ class _QueryArrays:
     @classmethod
     def empty(cls) -> _QueryArrays:
         return cls(*(np.zeros((0, *FIELDS[k][0]), FIELDS[k][1]) for k in _QUERY_FIELDS))
+
+
+_LRU_GAUSSIANS = 400_000
+"""Decoded Gaussians kept for point queries of inactive submaps (~47 MB at most; not in memory_bytes)."""
+
+
+@nb.njit(cache=True, parallel=True)
+def _accumulate_points(pts, idx, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2, logp, wsum, sem):
+    """``core.query._points_kernel``'s sums for points ``idx``, added into logp / wsum / sem."""
+    n_c = prob.shape[1]
+    for j in nb.prange(idx.shape[0]):
+        i = idx[j]
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        cx = int(np.floor(x * inv_cell))
+        cy = int(np.floor(y * inv_cell))
+        cz = int(np.floor(z * inv_cell))
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    s = find_slot(keys, cell_key(cx + dx, cy + dy, cz + dz))
+                    if s < 0:
+                        continue
+                    g = heads[s]
+                    while g >= 0:
+                        m = quad6(prec[g], x - mu[g, 0], y - mu[g, 1], z - mu[g, 2])
+                        if m < cutoff2:
+                            k = pi[g] * math.exp(-0.5 * m)
+                            logp[i] += math.log1p(-k)
+                            wsum[i] += k
+                            for c in range(n_c):
+                                sem[i, c] += k * prob[g, c]
+                        g = nxt[g]
 
 
 _TILE = 128
