@@ -51,8 +51,11 @@ def test_service_and_cloud_between_processes(peer, rclpy_context):
         executor.spin_until_future_complete(future, timeout_sec=20.0)
         res = future.result()
         assert res is not None and res.success
-        assert list(res.state) == [QueryOccupancy.Response.FREE, QueryOccupancy.Response.OCCUPIED,
-                                   QueryOccupancy.Response.OCCUPIED]
+        assert list(res.state) == [
+            QueryOccupancy.Response.FREE,
+            QueryOccupancy.Response.OCCUPIED,
+            QueryOccupancy.Response.OCCUPIED,
+        ]
 
         clouds: list[PointCloud2] = []
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
