@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,12 +20,12 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.config import MapperConfig
-from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, check_evidence, clean_depth
-from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
-from gem_occ_ros.core.fusion import fuse_evidence
+from gem_occ_ros.core.evidence import check_evidence
+from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
 from gem_occ_ros.core.query import query_box, query_points
+from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import ConfigError, InputError, MapFormatError
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, QueryResult
@@ -34,25 +33,6 @@ from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, Quer
 __all__ = ["IntegrateStats", "Mapper", "load_map"]
 
 _HASH = ("cell_of", "next", "keys", "heads")
-
-
-@dataclass
-class IntegrateStats:
-    """What one integrate call did and where its time went (ms)."""
-
-    evidence: int = 0
-    matched: int = 0
-    updated: int = 0
-    inserted: int = 0
-    free_updated: int = 0
-    free_rays: int = 0
-    merged: int = 0
-    pruned: int = 0
-    num_gaussians: int = 0
-    ms: dict[str, float] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 class Mapper:
@@ -131,34 +111,17 @@ class Mapper:
     def _integrate(self, evidences: list[LocalEvidence]) -> IntegrateStats:
         cfg = self.cfg
         st = IntegrateStats()
-        t = time.perf_counter()
-        ms = st.ms
-        cleaned = [clean_depth(ev, cfg) for ev in evidences]
-        batch = EvidenceBatch.concatenate([build_evidence(ev, cfg, cleaned=c) for ev, c in zip(evidences, cleaned)])
-        ms["evidence"] = _lap(t)
-
-        t = time.perf_counter()
-        if self.store.n and cfg.dl_free > 0:
-            beta = np.zeros(self.store.n, dtype=np.float64)
-            for ev, c in zip(evidences, cleaned):
-                free_space_beta(self.store, ev, cfg, beta=beta, cleaned=c)
-            st.free_updated = apply_free_beta(self.store, beta, cfg)
-        for ev, c in zip(evidences, cleaned):
-            st.free_rays += self.free.integrate(ev, cfg, cleaned=c)
-        ms["free_space"] = _lap(t)
-
-        t = time.perf_counter()
-        fs = fuse_evidence(self.store, batch, cfg, stamp=float(evidences[0].stamp))
-        st.evidence, st.matched, st.updated, st.inserted = fs.evidence, fs.matched, fs.updated, fs.inserted
-        ms["match_fuse"] = _lap(t)
+        obs = lift_observation(evidences, cfg, st)
+        apply_free_space(self.store, self.free, obs, cfg, st)
+        fuse_observation(self.store, obs, cfg, st)
 
         self.frames += 1
         t = time.perf_counter()
         if cfg.maintenance_period and self.frames % cfg.maintenance_period == 0:
             mst = maintain(self.store, cfg, cursor=self._cursor)
             self._cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
-        ms["maintenance"] = _lap(t)
-        ms["total"] = sum(ms.values())
+        st.ms["maintenance"] = _lap(t)
+        st.ms["total"] = sum(st.ms.values())
         st.num_gaussians = self.store.n
         self.last_stats = st
         return st

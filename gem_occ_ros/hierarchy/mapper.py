@@ -16,8 +16,9 @@ import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.mapper import IntegrateStats, Mapper
+from gem_occ_ros.core.mapper import Mapper
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
+from gem_occ_ros.core.steps import IntegrateStats
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import ConfigError, MapFormatError
 from gem_occ_ros.hierarchy.graph import BuildingGraph

@@ -31,13 +31,13 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, clean_depth
-from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
-from gem_occ_ros.core.fusion import fuse_evidence
+from gem_occ_ros.core.evidence import EvidenceBatch
+from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.gaussian_math import precisions, quad6
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import box_shape, query_box, query_points
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
+from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
@@ -158,22 +158,15 @@ class HierarchicalMemory:
 
     # ------------------------------------------------------------------ integration
     def integrate(self, evidences: list[LocalEvidence]) -> Any:
-        """Fuse one observation (all sub-cameras of a group); returns the core's IntegrateStats."""
-        from gem_occ_ros.core.mapper import IntegrateStats  # lazy: the Mapper imports this module
-
+        """Fuse one observation (all sub-cameras of a group) into the local cache; returns IntegrateStats."""
         cfg = self.cfg
         st = IntegrateStats()
         ms = st.ms
-        t = time.perf_counter()
-        # Depth cleaned once per sub-camera and shared by evidence, free-space beta and rays (as the flat Mapper).
-        cleaned = [clean_depth(ev, cfg) for ev in evidences]
-        batches = [build_evidence(ev, cfg, cleaned=c) for ev, c in zip(evidences, cleaned)]
-        batch = EvidenceBatch.concatenate(batches)
-        ms["evidence"] = _lap(t)
+        obs = lift_observation(evidences, cfg, st)
 
         t = time.perf_counter()
-        stamp_ns = round(float(evidences[0].stamp) * 1e9)
-        touched = self._touched(evidences, batches)
+        stamp_ns = round(obs.stamp * 1e9)
+        touched = self._touched(evidences, obs.batches)
         for sid in touched:
             sm = self.submaps.get(sid)
             if sm is None:
@@ -184,25 +177,17 @@ class HierarchicalMemory:
             sm.last_update_ns = stamp_ns
         ms["cache"] = _lap(t)
 
+        apply_free_space(self.cache, self.free, obs, cfg, st)
         t = time.perf_counter()
-        if self.cache.n and cfg.dl_free > 0:
-            beta = np.zeros(self.cache.n, dtype=np.float64)
-            for ev, c in zip(evidences, cleaned):
-                free_space_beta(self.cache, ev, cfg, beta=beta, cleaned=c)
-            st.free_updated = apply_free_beta(self.cache, beta, cfg)
-        for ev, b, c in zip(evidences, batches, cleaned):
-            st.free_rays += self.free.integrate(ev, cfg, cleaned=c)
+        for ev, b in zip(evidences, obs.batches):
             # Bounds of what the active free cache may hold (rays end at the hits).
             cam = np.asarray(ev.T_world_cam, float)[:3, 3]
             lo, hi = _minmax(b.mu) if len(b) else (cam, cam)
             self._free_lo = np.minimum(self._free_lo, np.minimum(lo, cam) - self.free.voxel)
             self._free_hi = np.maximum(self._free_hi, np.maximum(hi, cam) + self.free.voxel)
-        ms["free_space"] = _lap(t)
+        ms["cache"] += _lap(t)
 
-        t = time.perf_counter()
-        fs = fuse_evidence(self.cache, batch, cfg, stamp=float(evidences[0].stamp))
-        st.evidence, st.matched, st.updated, st.inserted = fs.evidence, fs.matched, fs.updated, fs.inserted
-        ms["match_fuse"] = _lap(t)
+        fuse_observation(self.cache, obs, cfg, st)
 
         self.frames += 1
         t = time.perf_counter()
