@@ -27,27 +27,29 @@ from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import QueryResult
 
-__all__ = ["MAX_BOX_CELLS", "box_centres", "query_box", "query_points"]
+__all__ = [
+    "MAX_BOX_CELLS",
+    "accumulate_point_sums",
+    "box_centres",
+    "finish_point_sums",
+    "point_sums",
+    "query_box",
+    "query_points",
+]
 
 MAX_BOX_CELLS = 64_000_000
 _EPS = 1e-9
 
 
 @nb.njit(cache=True, parallel=True)
-def _points_kernel(pts, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2):
-    n = pts.shape[0]
+def _accumulate_kernel(pts, idx, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2, logp, wsum, sem):
     n_c = prob.shape[1]
-    p_occ = np.zeros(n, dtype=np.float32)
-    label = np.zeros(n, dtype=np.uint8)
-    lprob = np.zeros(n, dtype=np.float32)
-    for i in nb.prange(n):
+    for j in nb.prange(idx.shape[0]):
+        i = idx[j]
         x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
         cx = int(np.floor(x * inv_cell))
         cy = int(np.floor(y * inv_cell))
         cz = int(np.floor(z * inv_cell))
-        logp = 0.0
-        wsum = 0.0
-        sem = np.zeros(n_c)
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
@@ -59,19 +61,50 @@ def _points_kernel(pts, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2)
                         m = quad6(prec[g], x - mu[g, 0], y - mu[g, 1], z - mu[g, 2])
                         if m < cutoff2:
                             k = pi[g] * math.exp(-0.5 * m)
-                            logp += math.log1p(-k)
-                            wsum += k
+                            logp[i] += math.log1p(-k)
+                            wsum[i] += k
                             for c in range(n_c):
-                                sem[c] += k * prob[g, c]
+                                sem[i, c] += k * prob[g, c]
                         g = nxt[g]
-        p_occ[i] = -math.expm1(logp)
-        best = 0
-        for c in range(1, n_c):
-            if sem[c] > sem[best]:
-                best = c
-        if wsum > 0.0:
-            label[i] = best + 1
-            lprob[i] = sem[best] / (wsum + _EPS)
+
+
+def point_sums(n: int, n_classes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zeroed accumulators (log prod (1 - pi kappa), sum pi kappa, sum pi kappa p) for ``n`` points."""
+    return np.zeros(n), np.zeros(n), np.zeros((n, n_classes))
+
+
+def accumulate_point_sums(
+    store: GaussianStore,
+    pts: np.ndarray,
+    idx: np.ndarray,
+    cfg: CoreConfig,
+    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """Add the contributions of ``store``'s Gaussians at points ``pts[idx]`` into ``sums`` (see point_sums).
+
+    The sums are separable over Gaussians, so a memory split into several stores (the hierarchy's cache and
+    submaps) adds each store in turn and finishes once, with the same result as one combined store.
+    """
+    if store.n == 0 or len(idx) == 0:
+        return
+    pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
+    _, nxt, keys, heads = store.hash_arrays
+    _accumulate_kernel(
+        pts, np.asarray(idx, dtype=np.int64), store.mu, store.prec, pi, store.prob, keys, heads, nxt,
+        store.inv_cell, cfg.query_cutoff**2, *sums,
+    )  # fmt: skip
+
+
+def finish_point_sums(
+    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed), label_prob float32)."""
+    logp, wsum, sem = sums
+    p_occ = (-np.expm1(logp)).astype(np.float32)
+    best = np.argmax(sem, axis=1) if sem.shape[0] else np.zeros(0, np.intp)
+    hit = wsum > 0.0
+    label = np.where(hit, best + 1, 0).astype(np.uint8)
+    lprob = np.where(hit, sem[np.arange(len(best)), best] / (wsum + _EPS), 0.0).astype(np.float32)
     return p_occ, label, lprob
 
 
@@ -96,17 +129,9 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
     """Occupancy, label and probabilities at (N, 3) points (map frame, metres)."""
     pts = _check_points(points)
     n = pts.shape[0]
-    if store.n == 0 or n == 0:
-        p_occ = np.zeros(n, np.float32)
-        label = np.zeros(n, np.uint8)
-        lprob = np.zeros(n, np.float32)
-    else:
-        prec = store.prec
-        pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
-        _, nxt, keys, heads = store.hash_arrays
-        p_occ, label, lprob = _points_kernel(
-            pts, store.mu, prec, pi, store.prob, keys, heads, nxt, store.inv_cell, cfg.query_cutoff**2
-        )
+    sums = point_sums(n, store.prob.shape[1])
+    accumulate_point_sums(store, pts, np.arange(n), cfg, sums)
+    p_occ, label, lprob = finish_point_sums(sums)
     is_free = free.is_free(pts, min_count=cfg.free_min_count) if free is not None else np.zeros(n, bool)
     state, label = _states(p_occ, label, is_free, cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)

@@ -21,22 +21,26 @@ window, an inactive submap keeps its free voxels as sorted compact arrays (``Com
 from __future__ import annotations
 
 import dataclasses
-import math
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.gaussian_math import precisions, quad6
+from gem_occ_ros.core.gaussian_math import precisions
 from gem_occ_ros.core.maintenance import maintain
-from gem_occ_ros.core.query import box_shape, query_box, query_points
-from gem_occ_ros.core.spatial_hash import cell_key, find_slot
+from gem_occ_ros.core.query import (
+    accumulate_point_sums,
+    box_shape,
+    finish_point_sums,
+    point_sums,
+    query_box,
+    query_points,
+)
 from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
@@ -721,26 +725,12 @@ class HierarchicalMemory:
         of decoded stores): the same sums as one combined store, without building it per call."""
         pts = np.ascontiguousarray(pts)
         n = len(pts)
-        n_c = self.cache.prob.shape[1] if self.cache.n else FIELDS["prob"][0][0]
-        logp, wsum, sem = np.zeros(n), np.zeros(n), np.zeros((n, n_c))
+        sums = point_sums(n, FIELDS["prob"][0][0])
         m = self.hcfg.query_margin
         for store, lo, hi in [(self.cache, None, None)] + [(self._decoded(sm), sm.lo - m, sm.hi + m) for sm in near]:
-            if store.n == 0:
-                continue
             idx = np.arange(n) if lo is None else np.flatnonzero(_in_box(pts, lo, hi))
-            if len(idx) == 0:
-                continue
-            pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
-            _, nxt, keys, heads = store.hash_arrays
-            _accumulate_points(
-                pts, idx, store.mu, store.prec, pi, store.prob, keys, heads, nxt, store.inv_cell,
-                self.cfg.query_cutoff**2, logp, wsum, sem,
-            )  # fmt: skip
-        p_occ = (-np.expm1(logp)).astype(np.float32)
-        best = np.argmax(sem, axis=1)
-        hit = wsum > 0.0
-        label = np.where(hit, best + 1, 0).astype(np.uint8)
-        lprob = np.where(hit, sem[np.arange(n), best] / (wsum + 1e-9), 0.0).astype(np.float32)
+            accumulate_point_sums(store, pts, idx, self.cfg, sums)
+        p_occ, label, lprob = finish_point_sums(sums)
         occ = p_occ > self.cfg.tau_occ
         state = np.where(occ, STATE_OCCUPIED, STATE_UNKNOWN).astype(np.uint8)
         return QueryResult(state=state, label=np.where(occ, label, 0).astype(np.uint8), p_occ=p_occ, label_prob=lprob)
@@ -1031,34 +1021,6 @@ class _QueryArrays:
 
 _LRU_GAUSSIANS = 400_000
 """Decoded Gaussians kept for point queries of inactive submaps (~47 MB at most; not in memory_bytes)."""
-
-
-@nb.njit(cache=True, parallel=True)
-def _accumulate_points(pts, idx, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2, logp, wsum, sem):
-    """``core.query._points_kernel``'s sums for points ``idx``, added into logp / wsum / sem."""
-    n_c = prob.shape[1]
-    for j in nb.prange(idx.shape[0]):
-        i = idx[j]
-        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
-        cx = int(np.floor(x * inv_cell))
-        cy = int(np.floor(y * inv_cell))
-        cz = int(np.floor(z * inv_cell))
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    s = find_slot(keys, cell_key(cx + dx, cy + dy, cz + dz))
-                    if s < 0:
-                        continue
-                    g = heads[s]
-                    while g >= 0:
-                        m = quad6(prec[g], x - mu[g, 0], y - mu[g, 1], z - mu[g, 2])
-                        if m < cutoff2:
-                            k = pi[g] * math.exp(-0.5 * m)
-                            logp[i] += math.log1p(-k)
-                            wsum[i] += k
-                            for c in range(n_c):
-                                sem[i, c] += k * prob[g, c]
-                        g = nxt[g]
 
 
 _TILE = 128
