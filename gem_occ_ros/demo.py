@@ -271,7 +271,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     map_path = out / "maps" / "demo.gemocc"
     with step("metrics against the simulator's ground truth, picture"):
         mapper = load_map(map_path)
-        metrics = map_metrics(mapper, gt)
+        metrics = map_metrics(mapper, gt, sequence=seq)
         png = render_map_picture(mapper, out / "map.png", title=f"gem-occ demo: {seq.scene_id}")
     stamps = [float(fr.get("stamp", i)) for i, fr in enumerate(seq.meta.get("frames", []))]
     span = (max(stamps) - min(stamps)) / args.rate if len(stamps) > 1 and args.rate > 0 else 0.0
@@ -294,6 +294,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "query_box_cells": box_cells,
             "iou": metrics.get("iou"),
             "miou": metrics.get("miou"),
+            "iou_observed": metrics.get("observed", {}).get("iou"),
+            "miou_observed": metrics.get("observed", {}).get("miou"),
             "metrics": metrics,
             "node_exit": node_rc,
             "steps_s": step.times,
@@ -339,8 +341,8 @@ def _print_table(s: dict[str, Any]) -> None:
             f"{f(s['query_points_ms'], '.1f')} ms / {s['query_points']} points, "
             f"{f(s['query_box_ms'], '.1f')} ms / {s['query_box_cells']} box cells",
         ),
-        ("IoU", f(s["iou"], ".3f")),
-        ("mIoU", f(s["miou"], ".3f")),
+        ("IoU", f"{f(s['iou'], '.3f')} on voxels the map knows, {f(s['iou_observed'], '.3f')} on all the depth saw"),
+        ("mIoU", f"{f(s['miou'], '.3f')} on voxels the map knows, {f(s['miou_observed'], '.3f')} on all the depth saw"),
         ("wall time", f"{f(s['wall_s'], '.1f')} s"),
     ]
     width = max(len(k) for k, _ in rows)

@@ -99,6 +99,7 @@ def run_replay(
     warn = warn or (lambda m: print(f"gem-occ replay: {m}", file=sys.stderr))
     out = Path(out)
     gt = None
+    gt_seq = None
     if is_bag(input_path):
         if not cameras_given:
             found = _bag_cameras(str(input_path), templates)
@@ -125,9 +126,10 @@ def run_replay(
 
         report = replayer.run_steps(all_steps(), total=total)
         report.input = str(input_path)
-        gt = scene_gt(seq)
+        gt, gt_seq = scene_gt(seq), seq
     if gt_sequence is not None:
-        gt = scene_gt(open_sequence(gt_sequence))
+        gt_seq = open_sequence(gt_sequence)
+        gt = scene_gt(gt_seq)
         if gt is None:
             raise DataError(f"{gt_sequence}: the sequence has no scene ground truth")
     out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +138,7 @@ def run_replay(
     report.map = str(map_path)
     if gt is not None:
         with replayer.pipeline.locked_mapper() as m:
-            report.metrics = map_metrics(m, gt)
+            report.metrics = map_metrics(m, gt, sequence=gt_seq)
     (out / "summary.json").write_text(json.dumps(_json_safe(report.to_dict()), indent=2) + "\n")
     return report
 
