@@ -23,6 +23,7 @@ from gem_occ_ros.errors import DataError
 
 __all__ = ["PlayReport", "Player", "message_class"]
 
+_PLAIN_PERIOD = 5.0  # s between progress lines when the output is not a terminal
 _NS = 1_000_000_000
 _CLOCK_PERIOD = 0.01  # s of wall time between /clock messages at most (100 Hz), as ros2 bag play --clock 100
 
@@ -118,6 +119,7 @@ class Player:
         self.only = set(topics) if topics is not None else None
         self.wait_for, self.wait_timeout = list(wait_for), wait_timeout
         self.progress = progress
+        self._last_plain = -1e9  # monotonic time of the last plain (non-terminal) progress line
         self.warn = warn or (lambda m: print(f"gem-occ play: {m}", file=sys.stderr))
         self.context = context
         self.node_name = node_name
@@ -229,10 +231,23 @@ class Player:
         assert self.progress is not None
         pct = f" ({100 * n / total:3.0f}%)" if total else ""
         loop = f" loop {self.report.loops + 1}" if self.loop else ""
-        self.progress.write(f"\r[play] t={t:7.2f} s  {n} msgs{pct}  rate {self.rate:g}{loop}   ")
+        text = f"[play] t={t:7.2f} s  {n} msgs{pct}  rate {self.rate:g}{loop}"
+        if self._progress_is_tty():
+            self.progress.write(f"\r{text}   ")
+        else:
+            # A log file gets a plain line every few seconds, not hundreds of carriage returns on one line.
+            now = time.monotonic()
+            if now - self._last_plain < _PLAIN_PERIOD and (total is None or n < total):
+                return
+            self._last_plain = now
+            self.progress.write(text + "\n")
         self.progress.flush()
 
+    def _progress_is_tty(self) -> bool:
+        isatty = getattr(self.progress, "isatty", None)
+        return bool(isatty and isatty())
+
     def _finish_line(self) -> None:
-        if self.progress is not None:
+        if self.progress is not None and self._progress_is_tty():
             self.progress.write("\n")
             self.progress.flush()
