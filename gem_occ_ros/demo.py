@@ -32,6 +32,8 @@ _PKG = Path(__file__).resolve().parent
 _REPO = _PKG.parent
 _SHARE = Path(sys.prefix) / "share" / "gem_occ_ros" / "config"
 _ROS_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")
+PANO_FRAMES = 60  # default viewpoints with --pano
+PANO_RATE = 4.0  # default playback rate with --pano: one 6-camera group every 0.25 s of wall time
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,11 +41,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     parser.add_argument("--scene", choices=("room", "building"), default="building", help="simulated scene")
     parser.add_argument("--seed", type=int, default=0, help="simulator seed")
-    parser.add_argument("--frames", type=int, default=150, help="frames to simulate (default 150 = 15 s at 10 Hz)")
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help=f"frames to simulate (default 150 = 15 s at 10 Hz; with --pano: {PANO_FRAMES} viewpoints, 1 s apart)",
+    )
     parser.add_argument("--width", type=int, default=320, help="image width")
     parser.add_argument("--height", type=int, default=240, help="image height")
-    parser.add_argument("--rate", type=float, default=1.0, help="bag playback rate")
+    parser.add_argument(
+        "--rate", type=float, default=None, help=f"bag playback rate (default 1; with --pano {PANO_RATE:g})"
+    )
     parser.add_argument("--config", default=None, help="parameters file (default config/gem_occ.yaml)")
+    parser.add_argument(
+        "--pano",
+        action="store_true",
+        help="pano-group sequence: 6 cube-face sub-cameras per viewpoint, mapped as one group by the node",
+    )
+    parser.add_argument("--pano-size", type=int, default=96, help="cube face side in pixels with --pano (default 96)")
+    parser.add_argument("--floors", type=int, choices=(1, 2), default=1, help="storeys of the building scene")
 
 
 def _config_file(arg: str | None) -> Path:
@@ -169,26 +185,43 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from gem_occ_ros.bag.sequence import open_sequence, sequence_steps
     from gem_occ_ros.config import MapperConfig
     from gem_occ_ros.core.mapper import load_map
-    from gem_occ_ros.data.sim import simulate
+    from gem_occ_ros.data.sim import PANO_FACES, simulate
     from gem_occ_ros.viz.map_picture import render_map_picture
 
+    pano = bool(getattr(args, "pano", False))
+    frames = args.frames if args.frames is not None else (PANO_FRAMES if pano else 150)
+    rate = args.rate if args.rate is not None else (PANO_RATE if pano else 1.0)
+    pano_size = int(getattr(args, "pano_size", 96))
+    floors = int(getattr(args, "floors", 1))
+    if pano and pano_size < 16:
+        raise DataError(f"demo: --pano-size {pano_size} is too small (at least 16)")
     out = Path(args.out).resolve()
     for sub in ("sequence", "bag", "maps"):
         shutil.rmtree(out / sub, ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     config = _config_file(args.config)
     cfg = MapperConfig.from_yaml(config)
+    cameras = [f"cam_{face}" for face in PANO_FACES] if pano else list(cfg.cameras)
     step = _Steps()
     print(f"[demo] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, localhost only, config {config}")
 
-    with step(f"simulate a {args.scene} ({args.frames} frames, {args.width}x{args.height})"):
+    storeys = f"{floors}-storey " if args.scene == "building" and (pano or floors != 1) else ""
+    what = (
+        f"{frames} pano groups of 6 x {pano_size}x{pano_size}"
+        if pano
+        else f"{frames} frames, {args.width}x{args.height}"
+    )
+    with step(f"simulate a {storeys}{args.scene} ({what})"):
         seq_dir = simulate(
             args.scene,
             args.seed,
             out=out / "sequence",
-            frames=args.frames,
+            frames=frames,
             width=args.width,
             height=args.height,
+            pano=pano,
+            pano_size=pano_size,
+            floors=floors,
             targets=False,
             picture=False,
             overwrite=True,
@@ -204,9 +237,14 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         sys.executable, "-m", "gem_occ_ros.ros.node", "--ros-args", "--params-file", str(config),
         "-p", f"map_dir:={out / 'maps'}",
     ]  # fmt: skip
+    if pano:
+        # The bag's camera namespaces (gem_occ_ros.bag.frames: /<cam>/image ...), one group per stamp.
+        node_cmd += ["-p", "cameras:=[" + ",".join(f"'{c}'" for c in cameras) + "]"]
     (out / "maps").mkdir(parents=True, exist_ok=True)
     node = subprocess.Popen(node_cmd, env=env, stdout=node_log, stderr=subprocess.STDOUT)
     summary: dict[str, Any] = {"frames": bag.frames, "bag": str(out / "bag"), "sequence": str(seq_dir)}
+    if pano:
+        summary.update({"pano": True, "cameras": cameras, "pano_size": pano_size, "floors": floors})
     import rclpy
 
     from gem_occ_ros.ros.client import GemOccClient
@@ -215,12 +253,12 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     rclpy.init(context=ctx)
     client = None
     try:
-        client = GemOccClient(list(cfg.cameras), context=ctx)
+        client = GemOccClient(cameras, context=ctx)
         with step("start gem_occ_node"):
             client.wait_for_node(timeout=60.0)
-        with step(f"play the bag over ROS 2 (rate {args.rate:g})"):
-            image_topic = f"/{cfg.cameras[0]}/image"
-            play_cmd = [sys.executable, "-m", "gem_occ_ros.cli", "play", str(out / "bag"), "--rate", str(args.rate),
+        with step(f"play the bag over ROS 2 (rate {rate:g})"):
+            image_topic = f"/{cameras[0]}/image"
+            play_cmd = [sys.executable, "-m", "gem_occ_ros.cli", "play", str(out / "bag"), "--rate", str(rate),
                         "--wait-for", image_topic]  # fmt: skip
             t_play = time.perf_counter()
             played = subprocess.run(play_cmd, env=env, capture_output=False, stdout=subprocess.PIPE, text=True)
@@ -237,7 +275,11 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
                 if d and client.diag("queue_length") == 0 and done >= synced >= 0 and synced > 0:
                     time.sleep(1.2)  # one more diagnostics period: the last frame in flight is counted
                     break
+            if pano and cfg.publish_rate > 0:
+                # The publish timer sends the graph of the final map within one period of the last integrate.
+                time.sleep(1.0 / cfg.publish_rate + 0.5)
         diag = dict(client.diagnostics)
+        graph_msg, markers_msg, graph_count = client.latest_graph()
         rng = np.random.default_rng(0)
         with step("query the map through gem_occ/query_occupancy"):
             pts, gt_lab = _sample_points(gt, 2000, rng)
@@ -274,7 +316,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         metrics = map_metrics(mapper, gt, sequence=seq)
         png = render_map_picture(mapper, out / "map.png", title=f"gem-occ demo: {seq.scene_id}")
     stamps = [float(fr.get("stamp", i)) for i, fr in enumerate(seq.meta.get("frames", []))]
-    span = (max(stamps) - min(stamps)) / args.rate if len(stamps) > 1 and args.rate > 0 else 0.0
+    span = (max(stamps) - min(stamps)) / rate if len(stamps) > 1 and rate > 0 else 0.0
     input_hz = (len(stamps) - 1) / span if span > 0 else 0.0
     integ_ms = float(diag.get("integrate_ms_mean", "nan"))
     summary.update(
@@ -297,6 +339,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "iou_observed": metrics.get("observed", {}).get("iou"),
             "miou_observed": metrics.get("observed", {}).get("miou"),
             "metrics": metrics,
+            "submap_graph": _graph_summary(graph_msg, markers_msg, graph_count),
+            "map_submap_graph": _map_graph_summary(mapper),
             "node_exit": node_rc,
             "steps_s": step.times,
             "wall_s": step.total,
@@ -304,6 +348,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "picture": str(png),
         }
     )
+    if pano:
+        summary.update(_pano_diagnostics(diag, cameras))
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     _print_table(summary)
     print(f"[demo] files under {out}:")
@@ -312,11 +358,87 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
+def _graph_summary(graph: Any, markers: Any, count: int) -> dict[str, Any] | None:
+    """What the node last published on gem_occ/submap_graph (and its markers), with consistency checks."""
+    if graph is None:
+        return None
+    ids = [int(s.id) for s in graph.submaps]
+    out: dict[str, Any] = {
+        "messages": count,
+        "frame_id": graph.header.frame_id,
+        "stamp": graph.header.stamp.sec + graph.header.stamp.nanosec * 1e-9,
+        "submaps": len(ids),
+        "edges": len(graph.edges),
+        "active": int(graph.active_submap),
+        "active_is_a_submap": int(graph.active_submap) in ids,
+        "edges_between_submaps": all(int(e.from_id) in ids and int(e.to_id) in ids for e in graph.edges),
+        "floor_levels": sorted({int(s.floor_level) for s in graph.submaps}),
+        "gaussians": sum(int(s.num_gaussians) for s in graph.submaps),
+        "markers": None,
+    }
+    if markers is not None:
+        from visualization_msgs.msg import Marker
+
+        ms = list(markers.markers)
+        cubes = [m for m in ms if m.type == Marker.CUBE and m.action == Marker.ADD]
+        lines = [m for m in ms if m.type == Marker.LINE_LIST]
+        out["markers"] = {
+            "total": len(ms),
+            "delete_all_first": bool(ms) and ms[0].action == Marker.DELETEALL,
+            "cubes": len(cubes),
+            "cube_ids": sorted(int(m.id) for m in cubes),
+            "cubes_positive_size": all(min(m.scale.x, m.scale.y, m.scale.z) > 0 for m in cubes),
+            "texts": sum(m.type == Marker.TEXT_VIEW_FACING for m in ms),
+            "line_points": sum(len(m.points) for m in lines),
+            "frame_ids": sorted({m.header.frame_id for m in ms}),
+        }
+    return out
+
+
+def _map_graph_summary(mapper: Any) -> dict[str, Any] | None:
+    """The building graph stored in the saved map (None for a flat map)."""
+    fn = getattr(mapper, "submap_graph", None)
+    if not callable(fn):
+        return None
+    g = fn()
+    return {
+        "submaps": len(g.nodes),
+        "edges": len(g.edges),
+        "active": int(g.active_submap),
+        "floor_levels": sorted({int(n.floor_level) for n in g.nodes}),
+    }
+
+
+def _pano_diagnostics(diag: dict[str, str], cameras: list[str]) -> dict[str, Any]:
+    """Group-level counters of the node's last /diagnostics: synced, partial, drops by reason, images per face."""
+
+    def num(key: str) -> float | None:
+        try:
+            return float(diag[key])
+        except (KeyError, ValueError):
+            return None
+
+    def count(key: str) -> int | None:
+        v = num(key)
+        return None if v is None else int(v)
+
+    return {
+        "frames_synced": count("frames_synced"),
+        "partial_groups": count("partial_groups"),
+        "drops": {k.split(".", 1)[1]: int(float(v)) for k, v in diag.items() if k.startswith("dropped.")},
+        "images_received": {c: count(f"received.{c}/image") or 0 for c in cameras},
+        "integrate_ms_mean": num("integrate_ms_mean"),
+        "integrate_ms_max": num("integrate_ms_max"),
+    }
+
+
 def _json_safe(v: Any) -> Any:
     if isinstance(v, float) and not np.isfinite(v):
         return None
     if isinstance(v, dict):
         return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_json_safe(x) for x in v]
     return v
 
 
@@ -329,11 +451,23 @@ def _print_table(s: dict[str, Any]) -> None:
     def f(v: Any, fmt: str) -> str:
         return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
+    pano = bool(s.get("pano"))
+    frames = f(s["frames"], "d")
+    integrated = f"integrated {s['integrated']}"
+    dropped = f(s["dropped"], "d")
+    if pano:
+        size = s["pano_size"]
+        frames += f" pano groups of {len(s['cameras'])} cameras ({size}x{size} cube faces)"
+        integrated += (
+            f" groups, {f(s.get('integrate_ms_mean'), '.0f')} ms mean / {f(s.get('integrate_ms_max'), '.0f')} max"
+        )
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(s.get("drops", {}).items()))
+        dropped += f"{f' ({reasons})' if reasons else ''}, {f(s.get('partial_groups'), 'd')} partial groups"
     rows = [
-        ("frames", f(s["frames"], "d")),
+        ("frames", frames),
         ("input Hz", f(s["input_hz"], ".1f")),
-        ("integrate Hz", f"{f(s['integrate_hz'], '.1f')} (integrated {s['integrated']})"),
-        ("dropped", f(s["dropped"], "d")),
+        ("integrate Hz", f"{f(s['integrate_hz'], '.1f')} ({integrated})"),
+        ("dropped", dropped),
         ("Gaussians", f(s["gaussians"], "d")),
         ("MB", f(s["mb"], ".1f")),
         (
@@ -343,13 +477,25 @@ def _print_table(s: dict[str, Any]) -> None:
         ),
         ("IoU", f"{f(s['iou'], '.3f')} on voxels the map knows, {f(s['iou_observed'], '.3f')} on all the depth saw"),
         ("mIoU", f"{f(s['miou'], '.3f')} on voxels the map knows, {f(s['miou_observed'], '.3f')} on all the depth saw"),
-        ("wall time", f"{f(s['wall_s'], '.1f')} s"),
     ]
+    if pano:
+        rows.append(("submap graph", _graph_row(s.get("submap_graph"), s.get("map_submap_graph"))))
+    rows.append(("wall time", f"{f(s['wall_s'], '.1f')} s"))
     width = max(len(k) for k, _ in rows)
     print("+" + "-" * (width + 2) + "+" + "-" * 62)
     for k, v in rows:
         print(f"| {k:<{width}} | {v}")
     print("+" + "-" * (width + 2) + "+" + "-" * 62)
+
+
+def _graph_row(topic: dict[str, Any] | None, saved: dict[str, Any] | None) -> str:
+    if topic is None:
+        text = "nothing received on gem_occ/submap_graph"
+    else:
+        text = f"{topic['submaps']} submaps, {topic['edges']} edges, active {topic['active']} (topic)"
+    if saved is not None:
+        text += f"; saved map {saved['submaps']} / {saved['edges']} / {saved['active']}"
+    return text
 
 
 def main(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 import msg_adapters as ma
 from gem_occ_interfaces.msg import SubmapGraph
@@ -57,10 +58,12 @@ class GemOccClient:
         self._lock = threading.Lock()
         self.clouds: list[PointCloud2] = []
         self.graphs: list[SubmapGraph] = []
+        self.graph_markers: list[MarkerArray] = []
         self.diagnostics: dict[str, str] = {}
         self.diag_count = 0
         self.node.create_subscription(PointCloud2, "gem_occ/occupied_voxels", self._on_cloud, map_output_qos())
         self.node.create_subscription(SubmapGraph, "gem_occ/submap_graph", self._on_graph, map_output_qos())
+        self.node.create_subscription(MarkerArray, "gem_occ/submap_graph_markers", self._on_markers, map_output_qos())
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.query_client = self.node.create_client(QueryOccupancy, "gem_occ/query_occupancy")
         self.save_client = self.node.create_client(SaveMap, "gem_occ/save_map")
@@ -100,6 +103,17 @@ class GemOccClient:
     def _on_graph(self, msg: SubmapGraph) -> None:
         with self._lock:
             self.graphs.append(msg)
+
+    def _on_markers(self, msg: MarkerArray) -> None:
+        with self._lock:
+            self.graph_markers.append(msg)
+
+    def latest_graph(self) -> tuple[SubmapGraph | None, MarkerArray | None, int]:
+        """The last SubmapGraph and MarkerArray received (None before any) and how many graphs arrived."""
+        with self._lock:
+            graph = self.graphs[-1] if self.graphs else None
+            markers = self.graph_markers[-1] if self.graph_markers else None
+            return graph, markers, len(self.graphs)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
