@@ -10,14 +10,17 @@ import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-FRAMES = 14  # viewpoints 1.2 m apart: enough tour to leave the first room (the hierarchy segments every 10)
+FRAMES = 16  # viewpoints 1.2 m apart: enough tour to leave the first room (the hierarchy segments every 10)
+# One group per second: even on a cold numba cache (the hierarchy's kernels compile on first use, a 4 s
+# integrate) the queue absorbs it and at least 11 groups reach the map, so it is segmented into rooms.
+RATE = 1.0
 
 
 def test_demo_pano_building_end_to_end(tmp_path, ros_env):
     sim = pytest.importorskip("gem_occ_ros.data.sim")
     out = tmp_path / "demo_pano"
     cmd = [sys.executable, "-m", "gem_occ_ros.cli", "demo", "--pano", "--scene", "building", "--floors", "1",
-           "--frames", str(FRAMES), "--pano-size", "48", "--out", str(out)]  # fmt: skip
+           "--frames", str(FRAMES), "--rate", str(RATE), "--pano-size", "48", "--out", str(out)]  # fmt: skip
     proc = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for row in ("frames", "integrate Hz", "dropped", "Gaussians", "MB", "query latency", "IoU", "mIoU", "submap graph"):
