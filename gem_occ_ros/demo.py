@@ -33,7 +33,7 @@ _REPO = _PKG.parent
 _SHARE = Path(sys.prefix) / "share" / "gem_occ_ros" / "config"
 _ROS_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")
 PANO_FRAMES = 60  # default viewpoints with --pano
-PANO_RATE = 4.0  # default playback rate with --pano: one 6-camera group every 0.25 s of wall time
+PANO_RATE = 3.0  # default playback rate with --pano: one 6-camera group every 0.33 s (integrate ~200 ms, spikes 0.65 s)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
