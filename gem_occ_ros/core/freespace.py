@@ -273,16 +273,23 @@ class FreeSpaceCache:
 
     # ------------------------------------------------------------------ partitioning and persistence
     def arrays(self) -> dict[str, np.ndarray]:
-        """Occupied entries only: keys (M,) int64, counts (M,) int64, masks (M,) int64."""
-        sel = self._keys != EMPTY_KEY
-        return {"keys": self._keys[sel].copy(), "counts": self._vals[sel, 0].copy(), "masks": self._vals[sel, 1].copy()}
+        """Occupied entries only: keys (M,) int64, counts (M,) int64, masks (M,) int64 (table order)."""
+        keys, counts, masks = _occupied_entries(self._keys, self._vals)
+        return {"keys": keys, "counts": counts, "masks": masks}
+
+    def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hash table as it is, no copy: keys (``EMPTY_KEY``, negative, in free slots), counts, masks."""
+        return self._keys, self._vals[:, 0], self._vals[:, 1]
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], *, voxel: float) -> FreeSpaceCache:
-        """Inverse of ``arrays``."""
+        """Inverse of ``arrays``; the table is sized for these voxels (at most half full), without the
+        growth slack of incremental inserts."""
         cache = cls(voxel)
         keys = np.asarray(arrays["keys"], dtype=np.int64)
         vals = np.stack([np.asarray(arrays["counts"], np.int64), np.asarray(arrays["masks"], np.int64)], axis=1)
+        cache._keys = new_table(2 * len(keys))
+        cache._vals = np.zeros((cache._keys.shape[0], 2), dtype=np.int64)
         cache._insert(keys, vals)
         return cache
 
@@ -300,6 +307,26 @@ class FreeSpaceCache:
     def memory_bytes(self) -> int:
         """Bytes of the table (keys and values, all slots)."""
         return int(self._keys.nbytes + self._vals.nbytes)
+
+
+@nb.njit(cache=True)
+def _occupied_entries(keys, vals):
+    # Two passes over the table (a boolean mask and three fancy-index copies took 10x longer).
+    used = 0
+    for s in range(keys.shape[0]):
+        if keys[s] != EMPTY_KEY:
+            used += 1
+    out_k = np.empty(used, dtype=np.int64)
+    out_c = np.empty(used, dtype=np.int64)
+    out_m = np.empty(used, dtype=np.int64)
+    n = 0
+    for s in range(keys.shape[0]):
+        if keys[s] != EMPTY_KEY:
+            out_k[n] = keys[s]
+            out_c[n] = vals[s, 0]
+            out_m[n] = vals[s, 1]
+            n += 1
+    return out_k, out_c, out_m
 
 
 @nb.njit(cache=True)

@@ -14,6 +14,7 @@ thread so every cell sums its Gaussians in index order (deterministic). Both acc
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
@@ -29,12 +30,21 @@ from gem_occ_ros.types import QueryResult
 
 __all__ = [
     "MAX_BOX_CELLS",
+    "FreeFn",
+    "SplatFn",
+    "accumulate_box_sums",
     "accumulate_point_sums",
     "box_centres",
+    "box_sums",
+    "finish_box_sums",
     "finish_point_sums",
     "point_sums",
     "query_box",
+    "query_box_with",
     "query_points",
+    "reach_cells",
+    "splat_gaussian",
+    "splat_slabs",
 ]
 
 MAX_BOX_CELLS = 64_000_000
@@ -137,48 +147,124 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
 
+@nb.njit(cache=True, inline="always")
+def splat_gaussian(mx, my, mz, ex, ey, ez, p, pi_g, prob, bmin, res, i_lo, i_hi, ny, nz, cutoff2,
+                   logp, wsum, sem):  # fmt: skip
+    """Add one Gaussian to the box sums of the cells of x-slab [i_lo, i_hi) inside its cutoff box.
+
+    The one copy of the per-cell arithmetic of dense queries, inlined into every splat kernel (float stores
+    here, the hierarchy's compact submaps): ``(ex, ey, ez)`` its cutoff half-extents, ``p`` its precision
+    (upper triangle), ``prob`` its class distribution.
+    """
+    # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
+    a0 = max(int(np.ceil((mx - ex - bmin[0]) / res - 0.5)), i_lo)
+    a1 = min(int(np.floor((mx + ex - bmin[0]) / res - 0.5)), i_hi - 1)
+    if a0 > a1:
+        return
+    b0 = max(int(np.ceil((my - ey - bmin[1]) / res - 0.5)), 0)
+    b1 = min(int(np.floor((my + ey - bmin[1]) / res - 0.5)), ny - 1)
+    c0 = max(int(np.ceil((mz - ez - bmin[2]) / res - 0.5)), 0)
+    c1 = min(int(np.floor((mz + ez - bmin[2]) / res - 0.5)), nz - 1)
+    if b0 > b1 or c0 > c1:
+        return
+    n_c = prob.shape[0]
+    for i in range(a0, a1 + 1):
+        dx = bmin[0] + (i + 0.5) * res - mx
+        for j in range(b0, b1 + 1):
+            dy = bmin[1] + (j + 0.5) * res - my
+            for k in range(c0, c1 + 1):
+                dz = bmin[2] + (k + 0.5) * res - mz
+                m = quad6(p, dx, dy, dz)
+                if m < cutoff2:
+                    kap = pi_g * math.exp(-0.5 * m)
+                    idx = (i * ny + j) * nz + k
+                    logp[idx] += math.log1p(-kap)
+                    wsum[idx] += kap
+                    for c in range(n_c):
+                        sem[idx, c] += kap * prob[c]
+
+
 @nb.njit(cache=True, parallel=True)
-def _splat_kernel(mu, cov, prec, pi, prob, bmin, res, nx, ny, nz, cutoff, n_slabs):
-    n_c = prob.shape[1]
-    ncell = nx * ny * nz
-    logp = np.zeros(ncell)
-    wsum = np.zeros(ncell, dtype=np.float32)
-    sem = np.zeros((ncell, n_c), dtype=np.float32)
+def _splat_store(mu, cov, prec, pi, prob, idx, bmin, res, i_first, i_last, ny, nz, cutoff, n_slabs, logp, wsum, sem):
     cutoff2 = cutoff * cutoff
-    slab = (nx + n_slabs - 1) // n_slabs
+    slab = (i_last - i_first + n_slabs - 1) // n_slabs
     for t in nb.prange(n_slabs):
-        i_lo = t * slab
-        i_hi = min(nx, i_lo + slab)
-        for g in range(mu.shape[0]):
+        i_lo = i_first + t * slab
+        i_hi = min(i_last, i_lo + slab)
+        if i_lo >= i_hi:
+            continue
+        x_lo = bmin[0] + (i_lo - 0.5) * res
+        x_hi = bmin[0] + (i_hi + 0.5) * res
+        for j in range(idx.shape[0]):
+            g = idx[j]
             ex = cutoff * math.sqrt(max(cov[g, 0], 0.0))
-            # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
-            a0 = max(int(np.ceil((mu[g, 0] - ex - bmin[0]) / res - 0.5)), i_lo)
-            a1 = min(int(np.floor((mu[g, 0] + ex - bmin[0]) / res - 0.5)), i_hi - 1)
-            if a0 > a1:
+            # Cheap reject on x before the other extents (most Gaussians lie in other slabs).
+            if mu[g, 0] + ex < x_lo or mu[g, 0] - ex > x_hi:
                 continue
             ey = cutoff * math.sqrt(max(cov[g, 3], 0.0))
             ez = cutoff * math.sqrt(max(cov[g, 5], 0.0))
-            b0 = max(int(np.ceil((mu[g, 1] - ey - bmin[1]) / res - 0.5)), 0)
-            b1 = min(int(np.floor((mu[g, 1] + ey - bmin[1]) / res - 0.5)), ny - 1)
-            c0 = max(int(np.ceil((mu[g, 2] - ez - bmin[2]) / res - 0.5)), 0)
-            c1 = min(int(np.floor((mu[g, 2] + ez - bmin[2]) / res - 0.5)), nz - 1)
-            if b0 > b1 or c0 > c1:
-                continue
-            for i in range(a0, a1 + 1):
-                dx = bmin[0] + (i + 0.5) * res - mu[g, 0]
-                for j in range(b0, b1 + 1):
-                    dy = bmin[1] + (j + 0.5) * res - mu[g, 1]
-                    for k in range(c0, c1 + 1):
-                        dz = bmin[2] + (k + 0.5) * res - mu[g, 2]
-                        m = quad6(prec[g], dx, dy, dz)
-                        if m < cutoff2:
-                            kap = pi[g] * math.exp(-0.5 * m)
-                            idx = (i * ny + j) * nz + k
-                            logp[idx] += math.log1p(-kap)
-                            wsum[idx] += kap
-                            for c in range(n_c):
-                                sem[idx, c] += kap * prob[g, c]
-    return logp, wsum, sem
+            splat_gaussian(
+                mu[g, 0], mu[g, 1], mu[g, 2], ex, ey, ez, prec[g], pi[j], prob[g], bmin, res,
+                i_lo, i_hi, ny, nz, cutoff2, logp, wsum, sem,
+            )  # fmt: skip
+
+
+def reach_cells(x_min: float, x_max: float, bmin_x: float, resolution: float, nx: int) -> tuple[int, int]:
+    """x cells [first, last) of a grid whose centres lie in [x_min, x_max] (with one cell of slack)."""
+    first = max(int(np.floor((x_min - bmin_x) / resolution - 0.5)), 0)
+    last = min(int(np.ceil((x_max - bmin_x) / resolution - 0.5)) + 1, nx)
+    return first, last
+
+
+def box_sums(shape: tuple[int, int, int], n_classes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zeroed dense accumulators (log prod (1 - pi kappa), sum pi kappa, sum pi kappa p) of a box grid."""
+    n = int(np.prod(shape))
+    return np.zeros(n), np.zeros(n, dtype=np.float32), np.zeros((n, n_classes), dtype=np.float32)
+
+
+def splat_slabs(nx: int) -> int:
+    """x-slabs a splat kernel is cut into (several per thread, for load balance)."""
+    return max(1, min(nx, 4 * nb.get_num_threads()))
+
+
+def accumulate_box_sums(
+    store: GaussianStore,
+    bbox_min: np.ndarray,
+    shape: tuple[int, int, int],
+    resolution: float,
+    cfg: CoreConfig,
+    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+    *,
+    idx: np.ndarray | None = None,
+) -> None:
+    """Add ``store``'s Gaussians (all, or the rows ``idx``) into the dense sums of a box grid (see box_sums).
+
+    As for points, the sums are separable over Gaussians: several stores added in turn, then one
+    :func:`finish_box_sums`, give the result of one combined store.
+    """
+    rows = np.arange(store.n, dtype=np.int64) if idx is None else np.asarray(idx, dtype=np.int64)
+    if len(rows) == 0:
+        return
+    pi = 1.0 / (1.0 + np.exp(-store.logodds[rows].astype(np.float64)))
+    nx, ny, nz = shape
+    bmin = np.asarray(bbox_min, np.float64).reshape(3)
+    # The slabs cover only the x cells these Gaussians reach, so every thread gets a share of the work.
+    x = store.mu[rows, 0]
+    reach = float(cfg.query_cutoff) * float(np.sqrt(max(store.cov[rows, 0].max(), 0.0)))
+    first, last = reach_cells(float(x.min()) - reach, float(x.max()) + reach, bmin[0], float(resolution), nx)
+    if first >= last:
+        return
+    _splat_store(
+        store.mu, store.cov, store.prec, pi, store.prob, rows, bmin, float(resolution), first, last, ny, nz,
+        float(cfg.query_cutoff), splat_slabs(last - first), *sums,
+    )  # fmt: skip
+
+
+def finish_box_sums(
+    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_occ float32, label uint8, label_prob float32) of every cell of the box sums."""
+    return _finish_box(*sums)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -240,31 +326,49 @@ def query_box(
     wide) lie off-centre, so a 0.1 m grid of a mapped wall would read empty.
     """
     shape = box_shape(bbox_min, bbox_max, resolution)
+
+    def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: tuple) -> None:
+        accumulate_box_sums(store, lo, fshape, res, cfg, sums)
+
+    def free_cells(lo: np.ndarray, fshape: tuple[int, int, int], res: float) -> np.ndarray:
+        if free is None or not len(free):
+            return np.zeros(int(np.prod(fshape)), bool)
+        return free.is_free(box_centres(lo, fshape, res), min_count=cfg.free_min_count)
+
+    n_classes = store.prob.shape[1]
+    return shape, query_box_with(splat, free_cells, bbox_min, shape, float(resolution), cfg, n_classes=n_classes)
+
+
+SplatFn = Callable[[np.ndarray, tuple[int, int, int], float, tuple[np.ndarray, np.ndarray, np.ndarray]], None]
+"""splat(bbox_min, shape, resolution, sums): add every Gaussian that reaches the grid into ``sums``."""
+FreeFn = Callable[[np.ndarray, tuple[int, int, int], float], np.ndarray]
+"""free_cells(bbox_min, shape, resolution) -> flat bool grid: cells whose centre is observed free."""
+
+
+def query_box_with(
+    splat: SplatFn,
+    free_cells: FreeFn,
+    bbox_min: np.ndarray,
+    shape: tuple[int, int, int],
+    resolution: float,
+    cfg: CoreConfig,
+    *,
+    n_classes: int,
+) -> QueryResult:
+    """The dense query of :func:`query_box` on any memory: ``splat`` adds its Gaussians, ``free_cells`` says
+    which cell centres are free (a flat store and free cache, or the hierarchy's cache and submaps).
+
+    Cells coarser than ``cfg.box_sample_resolution`` are evaluated on s^3 sub-cells and reduced.
+    """
+    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
     sub = math.ceil(float(resolution) / cfg.box_sample_resolution - 1e-6)
     if sub > 1:
-        return shape, _query_box_supersampled(store, free, bbox_min, shape, float(resolution), sub, cfg)
-    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
-    nx, ny, nz = shape
-    ncell = nx * ny * nz
-    if store.n == 0:
-        p_occ = np.zeros(ncell, np.float32)
-        label = np.zeros(ncell, np.uint8)
-        lprob = np.zeros(ncell, np.float32)
-    else:
-        prec = store.prec
-        pi = 1.0 / (1.0 + np.exp(-store.logodds.astype(np.float64)))
-        slabs = max(1, min(nx, 4 * nb.get_num_threads()))
-        logp, wsum, sem = _splat_kernel(
-            store.mu, store.cov, prec, pi, store.prob, bmin, float(resolution), nx, ny, nz,
-            float(cfg.query_cutoff), slabs,
-        )  # fmt: skip
-        p_occ, label, lprob = _finish_box(logp, wsum, sem)
-    if free is not None and len(free):
-        is_free = free.is_free(box_centres(bmin, shape, float(resolution)), min_count=cfg.free_min_count)
-    else:
-        is_free = np.zeros(ncell, bool)
-    state, label = _states(p_occ, label, is_free, cfg.tau_occ)
-    return shape, QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
+        return _query_box_supersampled(splat, free_cells, bmin, shape, float(resolution), sub, cfg, n_classes)
+    sums = box_sums(shape, n_classes)
+    splat(bmin, shape, float(resolution), sums)
+    p_occ, label, lprob = finish_box_sums(sums)
+    state, label = _states(p_occ, label, free_cells(bmin, shape, float(resolution)), cfg.tau_occ)
+    return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
 
 # Bound on the sub-cells evaluated at once by a supersampled box query (memory of the splat accumulators).
@@ -272,16 +376,16 @@ _SUB_CHUNK_CELLS = 4_000_000
 
 
 def _query_box_supersampled(
-    store: GaussianStore,
-    free: FreeSpaceCache | None,
-    bbox_min: np.ndarray,
+    splat: SplatFn,
+    free_cells: FreeFn,
+    bmin: np.ndarray,
     shape: tuple[int, int, int],
     resolution: float,
     sub: int,
     cfg: CoreConfig,
+    n_classes: int,
 ) -> QueryResult:
     nx, ny, nz = shape
-    bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
     fine = resolution / sub
     out_state = np.empty((nx, ny, nz), np.uint8)
     out_label = np.empty((nx, ny, nz), np.uint8)
@@ -293,15 +397,12 @@ def _query_box_supersampled(
     for i0 in range(0, nx, step):
         i1 = min(nx, i0 + step)
         lo = bmin + np.array([i0 * resolution, 0.0, 0.0])
-        hi = lo + np.array([(i1 - i0) * resolution, ny * resolution, nz * resolution])
-        fshape, r = query_box(store, free, lo, hi, fine, cfg)
-        # The fine grid can be one cell longer per axis from rounding; keep exactly sub cells per coarse cell.
+        # Exactly sub fine cells per coarse cell.
         n = (i1 - i0, ny, nz)
+        fshape = (n[0] * sub, n[1] * sub, n[2] * sub)
+        r = query_box_with(splat, free_cells, lo, fshape, fine, cfg, n_classes=n_classes)
         blocks = [
-            a.reshape(fshape)[: n[0] * sub, : n[1] * sub, : n[2] * sub]
-            .reshape(n[0], sub, n[1], sub, n[2], sub)
-            .transpose(0, 2, 4, 1, 3, 5)
-            .reshape(*n, sub**3)
+            a.reshape(n[0], sub, n[1], sub, n[2], sub).transpose(0, 2, 4, 1, 3, 5).reshape(*n, sub**3)
             for a in (r.state, r.label, r.p_occ, r.label_prob)
         ]
         st, lab, p, lp = blocks

@@ -221,8 +221,12 @@ class GaussianStore:
         return moved
 
     def rebuild_hash(self) -> None:
-        """Rebuild the hash from the centres (after removals)."""
-        self._keys = new_table(4 * max(self.n, 16))
+        """Rebuild the hash from the centres (after removals).
+
+        Sized by the cells in use before (an upper bound after removals; as ``grow_table`` sizes a table),
+        not by the Gaussians: a cell holds several, and a table of 4 slots per Gaussian was 3/4 empty.
+        """
+        self._keys = new_table(4 * max(self._cells_used, 16))
         self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)
         self._next[: self.n] = -1
         _link(self._a["mu"], self._cell_of, self._next, self._keys, self._heads, 0, self.n, self.inv_cell)

@@ -13,8 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.gaussian_math import precisions
+from gem_occ_ros.core.query import accumulate_box_sums
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
+from gem_occ_ros.hierarchy.rasterize import rasterize_free, splat_compact
 
 __all__ = ["COV_SCALE", "MU_STEP", "CompactFree", "CompactGaussians"]
 
@@ -40,17 +44,29 @@ class CompactGaussians:
     """
 
     def __init__(self, arrays: dict[str, np.ndarray], *, anchor: np.ndarray, float16: bool) -> None:
+        mu = arrays["mu"]
+        if len(mu) > 1 and not np.all(mu[1:, 0] >= mu[:-1, 0]):
+            # Sorted by x centre, so a dense query's x-slab finds its Gaussians by binary search.
+            order = np.argsort(mu[:, 0], kind="stable")
+            arrays = {k: v[order] for k, v in arrays.items()}
         self._arrays: dict[str, np.ndarray] | None = arrays
         self.anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
         self.float16 = bool(float16)
         self.n = len(arrays["logodds"])
         self.path: Path | None = None
+        cov = arrays["cov"]
+        scale = COV_SCALE if self.float16 else 1.0
+        diag = cov[:, [0, 3, 5]].astype(np.float64) * scale if len(cov) else np.zeros((0, 3))
+        # Largest standard deviation per axis (m): how far beyond its centres' box a Gaussian reaches.
+        self.max_sigma = np.sqrt(np.maximum(diag.max(axis=0), 0.0)) if len(diag) else np.zeros(3)
 
     # ------------------------------------------------------------------ encode / decode
     @classmethod
     def from_store(cls, store: GaussianStore, *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
-        """Encode the live Gaussians of ``store``."""
-        a = {k: v.copy() for k, v in store.arrays().items()}
+        """Encode the live Gaussians of ``store``, in the order of their x centre."""
+        a = store.arrays()
+        order = np.argsort(a["mu"][:, 0], kind="stable")
+        a = {k: v[order] for k, v in a.items()}
         if not float16:
             return cls(a, anchor=anchor, float16=False)
         anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
@@ -110,6 +126,29 @@ class CompactGaussians:
             return {k: np.asarray(a[k][inside], dtype=FIELDS[k][1]) for k in keep}
         return self._decode({k: a[k][inside] for k in keep})
 
+    def splat_box(
+        self,
+        bbox_min: np.ndarray,
+        shape: tuple[int, int, int],
+        resolution: float,
+        cfg: CoreConfig,
+        sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+    ) -> None:
+        """Add these Gaussians into the dense sums of a box grid (``core.query.box_sums``), read in place."""
+        if self.n == 0:
+            return
+        if self.float16:
+            splat_compact(
+                self._load(), anchor=self.anchor, mu_step=MU_STEP, cov_scale=COV_SCALE,
+                max_sigma_x=float(self.max_sigma[0]), bbox_min=bbox_min, shape=shape, resolution=resolution,
+                cutoff=cfg.query_cutoff, sums=sums,
+            )  # fmt: skip
+            return
+        lo = np.asarray(bbox_min, np.float64).reshape(3)
+        reach = cfg.query_cutoff * self.max_sigma + resolution
+        part = self.select(lo - reach, lo + np.asarray(shape) * resolution + reach, _SPLAT_FIELDS)
+        accumulate_box_sums(_SplatArrays(**part), lo, shape, resolution, cfg, sums)
+
     def to_store(self, cell_size: float) -> GaussianStore:
         """A live GaussianStore (hash rebuilt)."""
         return GaussianStore.from_arrays(self.to_arrays(), cell_size=cell_size)
@@ -162,6 +201,18 @@ class CompactGaussians:
         return int(sum(v.nbytes for v in self._arrays.values()))
 
 
+_SPLAT_FIELDS = ("mu", "cov", "logodds", "prob")
+
+
+class _SplatArrays:
+    """The fields ``core.query.accumulate_box_sums`` reads (it splats without the hash), nothing else."""
+
+    def __init__(self, mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray) -> None:
+        self.mu, self.cov, self.logodds, self.prob = mu, cov, logodds, prob
+        self.n = len(mu)
+        self.prec = precisions(cov)
+
+
 class CompactFree:
     """The free-space voxels of one inactive submap: sorted keys (binary search instead of a hash).
 
@@ -189,6 +240,15 @@ class CompactFree:
         k = self.keys[self.counts >= min_count]
         off, m21 = 1 << 20, (1 << 21) - 1
         return np.stack([((k >> 42) & m21) - off, ((k >> 21) & m21) - off, (k & m21) - off], axis=1)
+
+    def rasterize(
+        self, bbox_min: np.ndarray, shape: tuple[int, int, int], resolution: float, *, min_count: int, out: np.ndarray
+    ) -> None:
+        """OR the free cells of these voxels into the flat bool grid ``out`` (see ``rasterize_free``)."""
+        rasterize_free(
+            self.keys, self.counts, self.masks, voxel=self.voxel, bbox_min=bbox_min, shape=shape,
+            resolution=resolution, min_count=min_count, out=out, sorted_keys=True,
+        )  # fmt: skip
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Arrays in the form of ``FreeSpaceCache.arrays``."""

@@ -31,14 +31,14 @@ import numpy as np
 
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.gaussian_math import precisions
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import (
+    accumulate_box_sums,
     accumulate_point_sums,
     box_shape,
     finish_point_sums,
     point_sums,
-    query_box,
+    query_box_with,
     query_points,
 )
 from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
@@ -653,15 +653,9 @@ class HierarchicalMemory:
         return self.submap_graph().nodes
 
     # ------------------------------------------------------------------ queries
-    def _stores_for(
-        self, lo: np.ndarray, hi: np.ndarray, scope: Scope, *, dense: bool = False
-    ) -> GaussianStore | _QueryArrays:
-        """One store with every Gaussian (of the scope) that can contribute inside [lo, hi].
-
-        ``dense``: for ``core.query.query_box``, which splats without the hash: plain arrays of the fields it
-        reads, no hash built.
-        """
-        fields = _QUERY_FIELDS if dense else tuple(FIELDS)
+    def _stores_for(self, lo: np.ndarray, hi: np.ndarray, scope: Scope) -> GaussianStore:
+        """One store with every Gaussian (of the scope) that can contribute inside [lo, hi]."""
+        fields = tuple(FIELDS)
         m = self.hcfg.query_margin
         parts: list[dict[str, np.ndarray]] = []
 
@@ -682,10 +676,8 @@ class HierarchicalMemory:
                     if len(part["mu"]):
                         parts.append(part)
         if not parts:
-            return _QueryArrays.empty() if dense else GaussianStore(self.cfg.hash_cell)
+            return GaussianStore(self.cfg.hash_cell)
         arrays = {k: np.concatenate([p[k] for p in parts]) for k in fields}
-        if dense:
-            return _QueryArrays(**arrays)
         return GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
 
     def _in_cache(self, sid: int) -> bool:
@@ -781,38 +773,66 @@ class HierarchicalMemory:
         The box is cut into disjoint tiles; tiles meeting no submap's bounds (nor the local window) are
         skipped, the others trimmed to the submaps they meet, so cells outside every submap are never
         evaluated (they are UNKNOWN) and no global tensor is built. A chunk's cells are exact: every
-        Gaussian and free voxel that reaches them, from whichever submap, takes part.
+        Gaussian and free voxel that reaches them, from whichever submap, takes part — the cache's rows in
+        place, inactive submaps from their compact arrays (``CompactGaussians.splat_box``), free space
+        rasterized from the active table and the submaps' sorted voxels.
         """
         self._check_scope(scope)
         shape = box_shape(bbox_min, bbox_max, resolution)
         bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
         res = float(resolution)
-        frees = self._free_sets(scope)
-        if (scope in (None, "building", "local") or self._in_cache(int(scope))) and len(self.free):  # type: ignore[arg-type]
-            # The active free cache is small (its voxels of inactive submaps are filed away): rasterize it too.
-            frees.append((self._free_lo, self._free_hi, self.free.arrays()))
+        m = self.hcfg.query_margin
+        local = scope in (None, "building", "local") or self._in_cache(int(scope))  # type: ignore[arg-type]
+        inactive = [
+            sm
+            for sid, sm in sorted(self.submaps.items())
+            if scope != "local" and (not isinstance(scope, int) or isinstance(scope, bool) or sid == scope)
+        ]
+        n_classes = FIELDS["prob"][0][0]
         for a, b in self._tiles(bmin, shape, res, self._chunks(scope)):
             c_lo = bmin + a * res
             c_hi = bmin + b * res
-            store = self._stores_for(c_lo, c_hi, scope, dense=True)
-            cshape, r = query_box(
-                store,  # type: ignore[arg-type]
-                None,
-                c_lo,
-                c_hi,
-                res,
-                self.cfg,
-            )
-            free = np.zeros(r.state.shape[0], dtype=bool)
-            for f_lo, f_hi, arrays in frees:
-                if np.all(f_lo <= c_hi) and np.all(f_hi >= c_lo):
+            cshape = tuple(int(v) for v in b - a)
+            rows = self._cache_rows(c_lo - m, c_hi + m, scope) if local else None
+            subs = [sm for sm in inactive if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=m)]
+            frees = [sm.free for sm in inactive if sm.free is not None and sm.touches(c_lo, c_hi, margin=m)]
+            with_active_free = local and len(self.free) and _meets(self._free_lo, self._free_hi, c_lo, c_hi)
+
+            def splat(
+                lo: np.ndarray, fshape: tuple[int, int, int], fres: float, sums: tuple, rows=rows, subs=subs
+            ) -> None:
+                if rows is not None and len(rows):
+                    accumulate_box_sums(self.cache, lo, fshape, fres, self.cfg, sums, idx=rows)
+                for sm in subs:
+                    sm.gaussians.splat_box(lo, fshape, fres, self.cfg, sums)  # type: ignore[union-attr]
+
+            def free_cells(
+                lo: np.ndarray, fshape: tuple[int, int, int], fres: float, frees=frees, active=with_active_free
+            ) -> np.ndarray:
+                out = np.zeros(int(np.prod(fshape)), dtype=bool)
+                mc = self.cfg.free_min_count
+                if active:
+                    keys, counts, masks = self.free.table()
                     rasterize_free(
-                        arrays, voxel=self.free.voxel, bbox_min=bmin, offset=a, shape=cshape, resolution=res,
-                        min_count=self.cfg.free_min_count, out=free,
+                        keys, counts, masks, voxel=self.free.voxel, bbox_min=lo, shape=fshape, resolution=fres,
+                        min_count=mc, out=out,
                     )  # fmt: skip
-            occ = r.state == STATE_OCCUPIED
-            r.state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
-            yield a, tuple(int(v) for v in cshape), r  # type: ignore[misc]
+                for f in frees:
+                    f.rasterize(lo, fshape, fres, min_count=mc, out=out)
+                return out
+
+            r = query_box_with(splat, free_cells, c_lo, cshape, res, self.cfg, n_classes=n_classes)  # type: ignore[arg-type]
+            yield a, cshape, r  # type: ignore[misc]
+
+    def _cache_rows(self, lo: np.ndarray, hi: np.ndarray, scope: Scope) -> np.ndarray:
+        """Rows of the cache whose centre lies in [lo, hi] (and, for a submap scope, owned by it)."""
+        if self.cache.n == 0:
+            return np.zeros(0, np.int64)
+        inside = _in_box(self.cache.mu, lo, hi)
+        if isinstance(scope, int) and not isinstance(scope, bool):
+            rows = np.flatnonzero(inside)
+            return rows[self.owner(self.cache.mu[rows]) == scope]
+        return np.flatnonzero(inside)
 
     def _tiles(
         self, bmin: np.ndarray, shape: tuple[int, int, int], res: float, chunks: list[tuple[np.ndarray, np.ndarray]]
@@ -843,16 +863,6 @@ class HierarchicalMemory:
                     if np.all(b2 > a2):
                         yield a2, b2
 
-    def _free_sets(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
-        """(lo, hi, free voxel arrays) of the inactive submaps in ``scope``."""
-        out = []
-        m = self.hcfg.query_margin
-        if scope != "local":
-            for sid, sm in self.submaps.items():
-                if sm.free is not None and (not isinstance(scope, int) or sid == scope):
-                    out.append((sm.lo - m, sm.hi + m, sm.free.to_arrays()))
-        return out
-
     def _chunks(self, scope: Scope) -> list[tuple[np.ndarray, np.ndarray]]:
         """Boxes to evaluate, padded: the local window (cache Gaussians and active free space, all that
         active submaps hold) and each inactive submap's bounds (its Gaussians and free voxels)."""
@@ -861,8 +871,8 @@ class HierarchicalMemory:
         if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
             lo, hi = self._free_lo.copy(), self._free_hi.copy()
             if self.cache.n:
-                mu = self.cache.mu.astype(np.float64)
-                lo, hi = np.minimum(lo, mu.min(axis=0)), np.maximum(hi, mu.max(axis=0))
+                c_lo, c_hi = _minmax(self.cache.mu)
+                lo, hi = np.minimum(lo, c_lo), np.maximum(hi, c_hi)
             if np.all(hi >= lo):
                 if isinstance(scope, int) and not isinstance(scope, bool):
                     sm = self.submaps[int(scope)]
@@ -996,35 +1006,16 @@ class HierarchicalMemory:
         return mem
 
 
-_QUERY_FIELDS = ("mu", "cov", "logodds", "prob")
-
-
-class _QueryArrays:
-    """The fields ``core.query.query_box`` reads from a store (it splats without the hash), nothing else."""
-
-    def __init__(self, mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray) -> None:
-        self.mu, self.cov, self.logodds, self.prob = mu, cov, logodds, prob
-        self.n = len(mu)
-        self._prec: np.ndarray | None = None
-
-    @property
-    def prec(self) -> np.ndarray:
-        """Inverse covariances (as ``GaussianStore.prec``), computed on first use."""
-        if self._prec is None:
-            self._prec = precisions(self.cov)
-        return self._prec
-
-    @classmethod
-    def empty(cls) -> _QueryArrays:
-        return cls(*(np.zeros((0, *FIELDS[k][0]), FIELDS[k][1]) for k in _QUERY_FIELDS))
-
-
 _LRU_GAUSSIANS = 400_000
 """Decoded Gaussians kept for point queries of inactive submaps (~47 MB at most; not in memory_bytes)."""
 
 
 _TILE = 128
 """Cells per side of a dense-query tile (at most 2M cells evaluated at once)."""
+
+
+def _meets(a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray) -> bool:
+    return bool(np.all(a_lo <= b_hi) and np.all(a_hi >= b_lo))
 
 
 def _minmax(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

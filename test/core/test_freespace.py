@@ -136,3 +136,21 @@ def test_behind_first_hit_is_unknown_never_free(partition_scene):
     assert (r.state == STATE_UNKNOWN).mean() > 0.99
     front = rng.uniform([1.3, 0.8, 0.6], [2.3, 2.2, 1.4], (1000, 3))
     assert (m.query(front).state == STATE_FREE).mean() > 0.8
+
+
+def test_free_cache_from_arrays_is_sized_for_its_voxels():
+    from gem_occ_ros.core.freespace import FreeSpaceCache
+
+    rng = np.random.default_rng(3)
+    ijk = np.unique(rng.integers(-40, 40, (30000, 3)), axis=0)
+    pts = (ijk + 0.5) * 0.1
+    cache = FreeSpaceCache(0.1)
+    cache._insert(
+        np.array([((i + (1 << 20)) << 42) | ((j + (1 << 20)) << 21) | (k + (1 << 20)) for i, j, k in ijk], np.int64),
+        np.stack([np.ones(len(ijk), np.int64), np.full(len(ijk), -1, np.int64)], axis=1),
+    )
+    back = FreeSpaceCache.from_arrays(cache.arrays(), voxel=0.1)
+    # At most half full, and no growth slack: <= 4 slots (96 B) per voxel, was up to 8.
+    assert len(back) == len(ijk) and back.memory_bytes() <= 96 * len(ijk)
+    np.testing.assert_array_equal(back.is_free(pts), cache.is_free(pts))
+    assert back.is_free(pts).all()

@@ -60,3 +60,18 @@ def test_memory_accounting():
     s, _ = _grid_store(cfg)
     assert s.bytes_per_gaussian() == 12 + 24 + 4 + 44 + 4 + 4 + 2 + 8 + 8 + 4
     assert s.memory_bytes() >= s.n * s.bytes_per_gaussian()
+
+
+def test_hash_after_removals_is_sized_by_cells_not_gaussians():
+    cfg = CoreConfig()
+    rng = np.random.default_rng(0)
+    # 20k Gaussians in a 0.4 m cube: many per 0.1 m hash cell.
+    s = GaussianStore(cfg.hash_cell)
+    mu = rng.uniform(0.0, 0.4, (20000, 3))
+    s.append(mu=mu, cov=np.tile(iso(0.01), (len(mu), 1)))
+    s.remove(np.arange(0, s.n, 2))
+    assert s.n == 10000
+    cells = len(np.unique(np.floor(s.mu / cfg.hash_cell).astype(int), axis=0))
+    table = s.hash_state()["keys"]
+    assert len(table) <= 8 * max(cells, 16), (len(table), cells)  # was 4 slots per Gaussian: 40k
+    np.testing.assert_array_equal(_self_match(s, cfg), np.arange(s.n))

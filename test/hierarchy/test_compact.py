@@ -30,14 +30,17 @@ def test_float16_encoding_round_trips_within_its_precision():
     c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True)
     a = c.to_arrays()
     assert c.memory_bytes() <= 40 * st.n
-    assert np.abs(a["mu"] - st.mu).max() <= 0.6e-3
-    assert np.allclose(a["cov"], st.cov, rtol=2e-3, atol=1e-8)
-    assert np.abs(a["logodds"] - st.logodds).max() < 5e-3
+    # Rows are stored in the order of their x centre (dense queries binary-search x-slabs).
+    ref = {k: v[np.argsort(st.mu[:, 0], kind="stable")] for k, v in st.arrays().items()}
+    assert np.all(np.diff(a["mu"][:, 0]) >= 0)
+    assert np.abs(a["mu"] - ref["mu"]).max() <= 0.6e-3
+    assert np.allclose(a["cov"], ref["cov"], rtol=2e-3, atol=1e-8)
+    assert np.abs(a["logodds"] - ref["logodds"]).max() < 5e-3
     assert np.allclose(a["prob"].sum(axis=1), 1.0, atol=1e-5)
-    assert np.array_equal(a["prob"].argmax(axis=1), st.prob.argmax(axis=1))
-    assert np.array_equal(a["count"], st.count) and np.array_equal(a["free_count"], st.free_count)
+    assert np.array_equal(a["prob"].argmax(axis=1), ref["prob"].argmax(axis=1))
+    assert np.array_equal(a["count"], ref["count"]) and np.array_equal(a["free_count"], ref["free_count"])
     full = CompactGaussians.from_store(st, anchor=np.zeros(3), float16=False).to_arrays()
-    assert all(np.array_equal(full[k], v) for k, v in st.arrays().items())
+    assert all(np.array_equal(full[k], v) for k, v in ref.items())
 
 
 def _free_cache(seed: int = 1) -> FreeSpaceCache:
@@ -65,14 +68,41 @@ def test_compact_free_answers_as_the_free_cache():
 
 def test_rasterized_free_equals_point_lookups_on_box_centres():
     fc = _free_cache()
-    bmin = np.array([-0.33, -0.21, -0.05])
-    for res in (0.05, 0.1, 0.2):
-        shape = (40, 36, 14) if res == 0.05 else (22, 20, 8)
-        ref = fc.is_free(box_centres(bmin, shape, res), min_count=2)
-        out = np.zeros(int(np.prod(shape)), bool)
-        a = np.array([3, 2, 1])
-        sub = tuple(int(v) for v in np.asarray(shape) - a)
-        rasterize_free(fc.arrays(), voxel=0.1, bbox_min=bmin, offset=a, shape=sub, resolution=res, min_count=2,
-                       out=out[: int(np.prod(sub))])  # fmt: skip
-        full = ref.reshape(shape)[a[0] :, a[1] :, a[2] :].ravel()
-        assert np.array_equal(out[: int(np.prod(sub))], full), res
+    cf = CompactFree(**fc.arrays(), voxel=0.1)
+    for bmin in (np.array([-0.33, -0.21, -0.05]), np.array([0.71, 0.4, 0.3])):
+        for res in (0.05, 0.1, 0.2):
+            shape = (40, 36, 14) if res == 0.05 else (22, 20, 8)
+            ref = fc.is_free(box_centres(bmin, shape, res), min_count=2)
+            assert ref.any() and not ref.all()
+            # The active table as it is (empty slots skipped), and a submap's sorted voxels (x-range only).
+            from_table = np.zeros(len(ref), bool)
+            rasterize_free(*fc.table(), voxel=0.1, bbox_min=bmin, shape=shape, resolution=res, min_count=2,
+                           out=from_table)  # fmt: skip
+            from_sorted = np.zeros(len(ref), bool)
+            cf.rasterize(bmin, shape, res, min_count=2, out=from_sorted)
+            assert np.array_equal(from_table, ref), res
+            assert np.array_equal(from_sorted, ref), res
+
+
+def test_compact_splat_equals_the_decoded_store():
+    from gem_occ_ros.core.config import CoreConfig
+    from gem_occ_ros.core.query import accumulate_box_sums, box_sums, finish_box_sums
+
+    st = _store(3000, seed=4)
+    c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 1.0]), float16=True)
+    decoded = GaussianStore.from_arrays(c.to_arrays(), cell_size=0.1)
+    cfg = CoreConfig()
+    # A box cutting through the Gaussians (x-slabs meet only some of them) and one around all of them.
+    for bmin, shape, res in (
+        (np.array([3.52, -1.0, 0.4]), (50, 40, 20), 0.05),
+        (np.array([1.9, -3.1, -0.1]), (63, 63, 27), 0.1),
+    ):
+        a, b = box_sums(shape, NUM_CLASSES), box_sums(shape, NUM_CLASSES)
+        c.splat_box(bmin, shape, res, cfg, a)
+        accumulate_box_sums(decoded, bmin, shape, res, cfg, b)
+        assert np.count_nonzero(b[1]) > 1000
+        for x, y in zip(a, b):
+            assert np.allclose(x, y, rtol=1e-6, atol=1e-9)
+        pa, la, _ = finish_box_sums(a)
+        pb, lb, _ = finish_box_sums(b)
+        assert np.array_equal(la, lb) and np.allclose(pa, pb, atol=1e-6)

@@ -112,6 +112,15 @@ def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_
     mem._deactivate(*[sid for sid in mem.submaps if sid != mem.current])
     compacted = mem.query(pts)
     assert np.mean(before.state == compacted.state) > 0.97
+    # Dense boxes read the compact submaps in place; they agree with point queries at the cell centres,
+    # for the whole building and for one inactive submap's scope.
+    inactive = next(sid for sid, sm in mem.submaps.items() if not sm.active)
+    shape, dense = mem.query_box(lo, hi, 0.05)
+    _, dense_sub = mem.query_box(lo, hi, 0.05, scope=inactive)
+    centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.05
+    assert np.mean(mem.query(centres).state == dense.state) > 0.99
+    assert np.mean(mem.query(centres, scope=inactive).state == dense_sub.state) > 0.99
+    assert 0 < np.sum(dense_sub.state == STATE_OCCUPIED) < np.sum(dense.state == STATE_OCCUPIED)
     mem.hcfg.memory_budget_mb = 1e-3
     mem.hcfg.offload_dir = str(tmp_path)
     mem._enforce_budget()
@@ -120,6 +129,7 @@ def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_
     paged = mem.query(pts)
     assert np.array_equal(paged.state, compacted.state)
     assert np.any(paged.state != STATE_UNKNOWN)
+    assert np.array_equal(mem.query_box(lo, hi, 0.05)[1].state, dense.state)
 
 
 def test_save_load_keeps_the_graph(mapped_loop, tmp_path, room_scene):
