@@ -50,6 +50,10 @@ class EvidenceBatch:
     def __len__(self) -> int:
         return int(self.mu.shape[0])
 
+    def subset(self, keep: np.ndarray) -> EvidenceBatch:
+        """The evidence rows selected by ``keep`` (bool mask or indices)."""
+        return EvidenceBatch(mu=self.mu[keep], cov=self.cov[keep], prob=self.prob[keep], eta=self.eta[keep])
+
     @classmethod
     def empty(cls) -> EvidenceBatch:
         return cls(np.zeros((0, 3)), np.zeros((0, 6)), np.zeros((0, NUM_CLASSES), np.float32), np.zeros(0, np.float32))

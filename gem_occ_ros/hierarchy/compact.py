@@ -126,6 +126,17 @@ class CompactGaussians:
             return {k: np.asarray(a[k][inside], dtype=FIELDS[k][1]) for k in keep}
         return self._decode({k: a[k][inside] for k in keep})
 
+    def update_evidence(self, logodds: np.ndarray, free_count: np.ndarray) -> None:
+        """Replace log-odds and free-space counts (free-space evidence on an inactive submap), re-encoded."""
+        a = self._load()
+        if self.float16:
+            a["logodds"] = np.asarray(logodds).astype(np.float16)
+            a["free_count"] = np.minimum(free_count, 255).astype(np.uint8)
+        else:
+            a["logodds"] = np.asarray(logodds, dtype=FIELDS["logodds"][1])
+            a["free_count"] = np.asarray(free_count, dtype=FIELDS["free_count"][1])
+        self._arrays = a
+
     def splat_box(
         self,
         bbox_min: np.ndarray,

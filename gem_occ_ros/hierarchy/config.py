@@ -64,9 +64,15 @@ class HierarchyConfig(ConfigSection):
     activate_fraction: float = param(
         0.05,
         "An inactive submap is paged into the cache when this share of a frame's sampled points falls in it "
-        "(or the camera is in it); a smaller glimpse is fused in the cache and filed into it later",
+        "(or the camera is in it); a smaller share is a glimpse (see fuse_glimpses)",
         min=0.0,
         max=1.0,
+    )
+    fuse_glimpses: bool = param(
+        False,
+        "Fuse a glimpse's surface evidence (in an inactive submap not paged in) as new Gaussians of the cache, "
+        "filed into the submap later; false = only its free space is used (it carves the submap in place), "
+        "since the submap's Gaussians are not in the cache to be matched and would be duplicated",
     )
     ray_samples: int = param(
         3, "Points per sampled ray (between camera and hit) that mark the submaps a frame touches", min=0, max=32
@@ -74,9 +80,9 @@ class HierarchyConfig(ConfigSection):
     # --- compaction and the memory budget
     compact_on_deactivate: bool = param(True, "Run merge / prune over a submap when it leaves the cache")
     compact_merge_scale: float = param(
-        0.5,
-        "The merge pass on deactivation uses mapper.merge_radius and merge_mahalanobis times this: it folds "
-        "near-duplicates (a room glimpsed while inactive) without coarsening the room",
+        1.0,
+        "The merge pass on deactivation uses mapper.merge_radius and merge_mahalanobis times this (1 = the flat "
+        "memory's merge, run over the whole submap once; smaller keeps more, finer Gaussians)",
         min=0.0,
         max=1.0,
     )

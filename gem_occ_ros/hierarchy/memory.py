@@ -21,6 +21,7 @@ window, an inactive submap keeps its free voxels as sorted compact arrays (``Com
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import tempfile
 import time
 from collections.abc import Iterator
@@ -30,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from gem_occ_ros.core.evidence import EvidenceBatch
-from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import (
     accumulate_box_sums,
@@ -170,7 +171,7 @@ class HierarchicalMemory:
 
         t = time.perf_counter()
         stamp_ns = round(obs.stamp * 1e9)
-        touched = self._touched(evidences, obs.batches)
+        touched, glimpsed = self._touched(evidences, obs.batches)
         for sid in touched:
             sm = self.submaps.get(sid)
             if sm is None:
@@ -183,6 +184,9 @@ class HierarchicalMemory:
 
         apply_free_space(self.cache, self.free, obs, cfg, st)
         t = time.perf_counter()
+        st.free_updated += self._carve_inactive(glimpsed - touched, obs)
+        ms["free_space"] += _lap(t)
+        t = time.perf_counter()
         for ev, b in zip(evidences, obs.batches):
             # Bounds of what the active free cache may hold (rays end at the hits).
             cam = np.asarray(ev.T_world_cam, float)[:3, 3]
@@ -191,6 +195,9 @@ class HierarchicalMemory:
             self._free_hi = np.maximum(self._free_hi, np.maximum(hi, cam) + self.free.voxel)
         ms["cache"] += _lap(t)
 
+        glimpses = sorted(i for i in glimpsed - touched if i in self.submaps and not self.submaps[i].active)
+        if glimpses and not self.hcfg.fuse_glimpses:
+            obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(self.owner(obs.batch.mu), glimpses)))
         fuse_observation(self.cache, obs, cfg, st)
 
         self.frames += 1
@@ -237,10 +244,11 @@ class HierarchicalMemory:
         st.num_gaussians = self.num_gaussians
         return st
 
-    def _touched(self, evidences: list[LocalEvidence], batches: list[EvidenceBatch]) -> set[int]:
-        """Submaps the frame's evidence falls in: hits, points along sampled rays, the camera."""
+    def _touched(self, evidences: list[LocalEvidence], batches: list[EvidenceBatch]) -> tuple[set[int], set[int]]:
+        """(touched, glimpsed): submaps the frame's evidence falls in enough to page them in (hits, points
+        along sampled rays, the camera), and every submap holding any of those points."""
         if self.seg is None:
-            return set()
+            return set(), set()
         cams = np.array([np.asarray(ev.T_world_cam, float)[:3, 3] for ev in evidences])
         pts = []
         k = self.hcfg.ray_samples
@@ -257,7 +265,32 @@ class HierarchicalMemory:
         need = max(1.0, self.hcfg.activate_fraction * len(own))
         out = {int(i) for i, c in zip(ids, counts) if i > 0 and c >= need}
         out.update(int(i) for i in self.owner(cams) if i > 0)
-        return out
+        return out, {int(i) for i in ids if i > 0}
+
+    def _carve_inactive(self, ids: set[int], obs: Any) -> int:
+        """Free-space evidence on inactive submaps the frame only glimpses (not paged in): their Gaussians in
+        front of the measured depth lose log-odds as the cache's do (``core.freespace``), in place in the
+        compact arrays. Without it a room seen through a door kept every floater the flat memory carves."""
+        cfg = self.cfg
+        if cfg.dl_free <= 0:
+            return 0
+        changed = 0
+        for sid in sorted(ids):
+            sm = self.submaps.get(sid)
+            if sm is None or sm.gaussians is None or sm.gaussians.offloaded or sm.gaussians.n == 0:
+                continue
+            view = _BetaView(sm.gaussians)
+            beta = np.zeros(view.n, dtype=np.float64)
+            for ev, c in zip(obs.evidences, obs.cleaned):
+                free_space_beta(view, ev, cfg, beta=beta, cleaned=c)  # type: ignore[arg-type]
+            if not np.any(beta >= cfg.free_min_beta):
+                continue
+            changed += apply_free_beta(view, beta, cfg)  # type: ignore[arg-type]
+            sm.gaussians.update_evidence(view.logodds, view.free_count)
+            # Decoded copies of the old arrays (point-query LRU) are stale now.
+            for key in [k for k in self._lru if k[0] == sid]:
+                del self._lru[key]
+        return changed
 
     def _track_camera(self, cam: np.ndarray, stamp_ns: int) -> None:
         sid = int(self.owner(cam[None])[0])
@@ -270,16 +303,35 @@ class HierarchicalMemory:
         self._last_cam = cam.copy()
 
     def _traversal(self, a: int, b: int, p: np.ndarray, q: np.ndarray) -> None:
-        """Count a camera crossing; a new edge only when the straight path is observed free space."""
-        key = (min(a, b), max(a, b))
-        e = self.edges.get(key)
-        if e is None:
-            samples = p + np.linspace(0.0, 1.0, 21)[:, None] * (q - p)
-            if self._with_free(_empty_result(len(samples)), samples, None).state.mean() < 0.8 * STATE_FREE:
-                return
-            e = GraphEdge(key[0], key[1], tuple(float(v) for v in 0.5 * (p + q)))  # type: ignore[arg-type]
-            self.edges[key] = e
-        e.traversals += 1
+        """Count a camera crossing from submap ``a`` to ``b`` (positions p -> q).
+
+        The straight path is followed (0.1 m steps): a jump between far viewpoints (panoramas 1-2 m apart)
+        can cross a third submap, e.g. a room -> the corridor -> the room opposite, so the crossing counts
+        on each consecutive pair of submaps along it, not on (a, b). A pair gets a new edge only when the
+        path is observed free space.
+        """
+        n = max(2, int(np.ceil(np.linalg.norm(q - p) / 0.1)) + 1)
+        samples = p + np.linspace(0.0, 1.0, n)[:, None] * (q - p)
+        own = self.owner(samples)
+        own[0], own[-1] = a, b
+        seq = [(int(own[0]), 0)]
+        for i in range(1, n):
+            o = int(own[i])
+            if o > 0 and o != seq[-1][0]:
+                seq.append((o, i))
+        free = None
+        for (u, _), (v, i) in itertools.pairwise(seq):
+            key = (min(u, v), max(u, v))
+            e = self.edges.get(key)
+            if e is None:
+                if free is None:
+                    free = self._with_free(_empty_result(n), samples, None).state.mean() >= 0.8 * STATE_FREE
+                if not free or u not in self.submaps or v not in self.submaps:
+                    continue
+                at = 0.5 * (samples[i - 1] + samples[i])
+                e = GraphEdge(key[0], key[1], tuple(float(x) for x in at))  # type: ignore[arg-type]
+                self.edges[key] = e
+            e.traversals += 1
 
     # ------------------------------------------------------------------ cache in / out
     def _activate(self, sid: int) -> None:
@@ -1004,6 +1056,16 @@ class HierarchicalMemory:
         except (KeyError, TypeError, ValueError) as exc:
             raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
         return mem
+
+
+class _BetaView:
+    """What ``core.freespace`` reads and updates of a store, decoded from an inactive submap's arrays."""
+
+    def __init__(self, g: CompactGaussians) -> None:
+        a = g.to_arrays()
+        self.mu, self.cov = a["mu"], a["cov"]
+        self.logodds, self.free_count = a["logodds"], a["free_count"]
+        self.n = g.n
 
 
 _LRU_GAUSSIANS = 400_000

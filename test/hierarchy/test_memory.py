@@ -158,3 +158,35 @@ def test_budget_coarsen_policy_shrinks_the_oldest_submaps(mapped_loop, room_scen
     lo, hi = room_scene.bounds(margin=0.0)
     pts = sample_points(lo, hi, 3000, seed=4)
     assert np.mean(mem.query(pts).state == mapped_loop[0].query(pts).state) > 0.95
+
+
+def test_a_camera_jump_across_a_corridor_counts_on_the_submaps_it_crosses():
+    from gem_occ_ros.config import MapperConfig
+    from gem_occ_ros.core.freespace import FreeSpaceCache
+    from gem_occ_ros.hierarchy.segmentation import Segmentation
+    from gem_occ_ros.hierarchy.submap import Submap
+
+    # Three submaps in a row along x (room 1 | corridor 2 | room 3), all observed free: a panorama jump from
+    # room 1 to room 3 passes through the corridor, so it is two crossings (1-2, 2-3), not an edge 1-3.
+    mem = HierarchicalMemory(MapperConfig())
+    owner = np.zeros((60, 20, 20), np.int16)
+    owner[:20], owner[20:40], owner[40:] = 1, 2, 3
+    mem.seg = Segmentation(origin=np.zeros(3, np.int64), voxel=0.1, owner=owner, open_labels=owner.copy())
+    mem.seg_ids = np.array([0, 1, 2, 3], np.int32)
+    for sid, x0 in ((1, 0.0), (2, 2.0), (3, 4.0)):
+        mem.submaps[sid] = Submap(sid, np.array([x0, 0.0, 0.0]), np.array([x0 + 2.0, 2.0, 2.0]))
+    ijk = np.argwhere(np.ones((60, 20, 20), bool))
+    off, m = 1 << 20, (1 << 21) - 1
+    keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
+    mem.free = FreeSpaceCache.from_arrays(
+        {"keys": keys, "counts": np.full(len(keys), 5), "masks": np.full(len(keys), -1)}, voxel=0.1
+    )
+    mem._traversal(1, 3, np.array([1.0, 1.0, 1.0]), np.array([5.0, 1.0, 1.0]))
+    assert set(mem.edges) == {(1, 2), (2, 3)}
+    assert all(e.traversals == 1 for e in mem.edges.values())
+    assert abs(mem.edges[(1, 2)].doorway[0] - 2.0) <= 0.1 and abs(mem.edges[(2, 3)].doorway[0] - 4.0) <= 0.1
+    # A jump through unobserved space creates no edge.
+    mem.free = FreeSpaceCache(0.1)
+    mem.edges.clear()
+    mem._traversal(1, 3, np.array([1.0, 1.0, 1.0]), np.array([5.0, 1.0, 1.0]))
+    assert not mem.edges
