@@ -658,10 +658,20 @@ class HierarchicalMemory:
             e.doorway = tuple(float(v) for v in op.center)  # type: ignore[assignment]
             e.opening = True
             seen.add(key)
+        r = 0.5 * self.hcfg.door_width + seg.voxel
+        steps = np.arange(-r, r + 1e-9, seg.voxel)
+        around = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
         for key in list(self.edges):
             e = self.edges[key]
             if key not in seen and e.opening:
                 e.opening = False
+            if not e.opening and e.traversals:
+                # A crossing seen under an earlier segmentation (a room not yet cut from its neighbour) must
+                # still lie on the boundary of the two submaps; else it was an artifact and the edge goes.
+                lab = seg.lookup(np.asarray(e.doorway, float) + around)
+                near = set(label_to_id[np.minimum(lab, len(label_to_id) - 1)].tolist())
+                if not {key[0], key[1]} <= near:
+                    e.traversals = 0
             if not e.opening and e.traversals == 0:
                 del self.edges[key]
 

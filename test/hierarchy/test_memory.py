@@ -185,6 +185,13 @@ def test_a_camera_jump_across_a_corridor_counts_on_the_submaps_it_crosses():
     assert set(mem.edges) == {(1, 2), (2, 3)}
     assert all(e.traversals == 1 for e in mem.edges.values())
     assert abs(mem.edges[(1, 2)].doorway[0] - 2.0) <= 0.1 and abs(mem.edges[(2, 3)].doorway[0] - 4.0) <= 0.1
+    # Re-segmentation keeps a crossing edge only where the crossing lies on the two submaps' boundary: one
+    # recorded under an earlier segmentation, deep inside room 3, goes.
+    from gem_occ_ros.hierarchy.graph import GraphEdge
+
+    mem.edges[(1, 3)] = GraphEdge(1, 3, (5.0, 1.0, 1.0), traversals=1)
+    mem._update_edges(mem.seg, mem.seg_ids)
+    assert set(mem.edges) == {(1, 2), (2, 3)}
     # A jump through unobserved space creates no edge.
     mem.free = FreeSpaceCache(0.1)
     mem.edges.clear()
