@@ -14,6 +14,7 @@ bag twice gives the same map.
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import threading
 import time
@@ -340,30 +341,33 @@ class MappingPipeline:
 
     # ------------------------------------------------------------- processing
     def warm_up(self) -> float:
-        """Run the kernels once on a small synthetic frame in a throw-away Mapper; returns the seconds taken.
+        """Run every kernel once on a tiny synthetic two-room scene in a throw-away Mapper; returns the seconds.
 
-        The first integrate of a process compiles (or loads) the numba kernels and builds the predictor; doing
-        it before the first real frame keeps the first frames from being dropped while the worker is stuck.
+        The first integrate of a process compiles (or loads from numba's disk cache) the kernels and builds the
+        predictor; doing it before the first real frame keeps the first frames from being dropped while the
+        worker is stuck. Beyond the first frame, kernels of the hierarchical memory run only once the map has
+        rooms: maintenance (merge, compaction), a room leaving the local cache (compact submap, filed free
+        space), queries over such a room (splat and raster of its compact arrays, decoded point queries), a
+        glimpse into it through a door and its return to the cache. The warm-up drives its throw-away mapper
+        through all of these with a configuration that makes them happen within a few frames (segmentation
+        every 3 frames, a room leaves the cache 1 frame after its last evidence). Only the configuration's
+        periods differ from the real map's: array types, hence the compiled kernels, are the same.
         """
         t0 = time.perf_counter()
-        h, w = 24, 32
-        K = np.array([[30.0, 0, w / 2], [0, 30.0, h / 2], [0, 0, 1]])
-        obs = Observation(
-            stamp=0.0,
-            rgb=np.full((h, w, 3), 128, np.uint8),
-            K=K,
-            T_world_cam=np.eye(4),
-            depth=np.full((h, w), 2.0, np.float32),
-            semantic=np.full((h, w), 3, np.uint8),
-        )
         try:
-            scratch = type(self._mapper)(self.config, predictor=getattr(self._mapper, "predictor", None))
-            scratch.integrate(obs)
-            scratch.integrate(obs)  # the second frame takes the matching path
-            scratch.query(np.zeros((4, 3)))
-            scratch.query_box(np.zeros(3), np.ones(3), 0.25)
+            scratch = type(self._mapper)(
+                _warm_up_config(self.config), predictor=getattr(self._mapper, "predictor", None)
+            )
+            for step in _warm_up_steps():
+                if isinstance(step, str):  # queries over both rooms (one of them inactive by then)
+                    scratch.query(_WARM_QUERY_POINTS)
+                    scratch.query_box(_WARM_BOX[0], _WARM_BOX[1], 0.1)
+                else:
+                    scratch.integrate(step)
+            scratch.maintain()
+            scratch.query(np.zeros((0, 3)))
         except Exception as exc:  # only an optimisation: a mapper that cannot warm up still runs
-            _log.debug("warm-up skipped: %s", exc)
+            self._warn("warm_up", f"kernel warm-up failed, kernels compile on first use: {type(exc).__name__}: {exc}")
         return time.perf_counter() - t0
 
     def process_next(self, timeout: float | None = 0.0) -> bool:
@@ -665,3 +669,102 @@ class MappingPipeline:
                 memory_mb=mb,
                 map_version=self._map_version,
             )
+
+
+# ---------------------------------------------------------------------------------------------- warm-up scene
+_WARM_ROOMS = (
+    (np.array([0.0, 0.0, 0.0]), np.array([4.0, 4.0, 2.5])),
+    (np.array([4.0, 0.0, 0.0]), np.array([8.0, 4.0, 2.5])),
+)
+"""Two rooms of the warm-up scene sharing the wall x = 4 m, with a door in it (below)."""
+_WARM_DOOR = (np.array([1.7, 0.0]), np.array([2.3, 2.1]))  # (y, z) ranges of the door in the shared wall
+_WARM_BOX = (np.array([-0.2, -0.2, -0.2]), np.array([8.2, 4.2, 2.7]))
+_WARM_QUERY_POINTS = np.array(
+    [[x, 2.0, z] for x in (0.0, 1.0, 2.0, 3.0, 5.0, 6.0, 7.0, 8.0) for z in (0.0, 1.2)]
+)  # on the floor and the end walls, and along the camera rows: occupied and free answers in both rooms
+# Viewpoints (room index, camera position): room A, then room B long enough for A to leave the cache, the
+# queries, a look through the door from B (a glimpse of A), and back to A (A is paged in again).
+_WARM_PATH = (
+    (0, (2.0, 2.0, 1.2)), (0, (1.5, 2.5, 1.3)), (1, (6.0, 2.0, 1.2)), (1, (6.5, 1.5, 1.2)), (1, (5.5, 2.5, 1.3)),
+    "query", (1, (6.0, 2.0, 1.0)), (1, (5.0, 2.0, 1.2)), (0, (2.0, 2.0, 1.2)), (0, (2.5, 1.5, 1.2)), "query",
+)  # fmt: skip
+# Cube faces (forward, down) in the world (z up); the optical frame is x right, y down, z forward.
+_WARM_FACES = (
+    ((1, 0, 0), (0, 0, -1)), ((0, -1, 0), (0, 0, -1)), ((-1, 0, 0), (0, 0, -1)), ((0, 1, 0), (0, 0, -1)),
+    ((0, 0, 1), (1, 0, 0)), ((0, 0, -1), (-1, 0, 0)),
+)  # fmt: skip
+_WARM_SIZE = 32  # face side (px)
+
+
+def _warm_up_config(config: MapperConfig) -> MapperConfig:
+    """``config`` with periods that take a throw-away map through every hierarchy step within a few frames."""
+    cfg = copy.deepcopy(config)
+    cfg.mapper.maintenance_period = 1
+    h = cfg.hierarchy
+    h.segment_period, h.deactivate_after, h.deactivate_per_frame = 3, 1, 0
+    h.min_room_area, h.activate_fraction, h.memory_budget_mb = 0.5, 0.5, 0.0
+    h.compact_on_deactivate = True
+    return cfg
+
+
+def _box_exit(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ray parameter where rays o + t d (d (N, 3)) leave the box [lo, hi], and the axis they leave through."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d > 0, (hi - o) / d, np.where(d < 0, (lo - o) / d, np.inf))
+    axis = np.argmin(t, axis=1)
+    return t[np.arange(len(d)), axis], axis
+
+
+def _warm_up_view(room: int, cam: np.ndarray, stamp: float) -> ObservationGroup:
+    """Six cube faces seen from ``cam`` in room ``room`` of the two-room scene (depth traced exactly)."""
+    n = _WARM_SIZE
+    f = n / 2.0
+    K = np.array([[f, 0.0, (n - 1) / 2.0], [0.0, f, (n - 1) / 2.0], [0.0, 0.0, 1.0]])
+    v, u = np.mgrid[0:n, 0:n]
+    rays = np.stack([(u - K[0, 2]) / f, (v - K[1, 2]) / f, np.ones((n, n))], axis=-1).reshape(-1, 3)
+    other = 1 - room
+    obs = []
+    for i, (fwd, down) in enumerate(_WARM_FACES):
+        z, y = np.array(fwd, float), np.array(down, float)
+        R = np.stack([np.cross(y, z), y, z], axis=1)
+        d = rays @ R.T  # z = 1 in the camera: the ray parameter is the depth
+        t, axis = _box_exit(cam, d, *_WARM_ROOMS[room])
+        hit = cam + t[:, None] * d
+        door = (axis == 0) & np.all((hit[:, 1:] >= _WARM_DOOR[0]) & (hit[:, 1:] <= _WARM_DOOR[1]), axis=1)
+        door &= np.isclose(hit[:, 0], 4.0)
+        if door.any():  # through the door: on to the far wall of the other room
+            t2, axis2 = _box_exit(cam, d[door], *_WARM_ROOMS[other])
+            t[door], axis[door] = t2, axis2
+            hit[door] = cam + t2[:, None] * d[door]
+        sem = np.where(axis == 2, np.where(d[:, 2] > 0, 1, 2), 3).astype(np.uint8)  # ceiling, floor, wall
+        sem[(axis == 2) & (d[:, 2] < 0) & (np.abs(hit[:, 0] - 2.0 - 4.0 * room) < 0.4)] = 8  # a "table" mark
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, cam
+        rgb = np.empty((n, n, 3), np.uint8)
+        rgb[...] = ((40 * sem.reshape(n, n, 1).astype(np.int64) + 20 * i) % 256).astype(np.uint8)
+        obs.append(
+            Observation(
+                stamp=stamp,
+                rgb=rgb,
+                K=K,
+                T_world_cam=T,
+                depth=t.reshape(n, n).astype(np.float32),
+                semantic=sem.reshape(n, n),
+                camera=f"warm_up_{i}",
+            )
+        )
+    return ObservationGroup(obs)
+
+
+def _warm_up_steps() -> Iterator[ObservationGroup | Observation | str]:
+    """The warm-up sequence: groups along ``_WARM_PATH``, ``"query"`` marks, then one single-camera frame."""
+    k = 0
+    for item in _WARM_PATH:
+        if isinstance(item, str):
+            yield item
+            continue
+        room, cam = item
+        k += 1
+        yield _warm_up_view(room, np.asarray(cam, float), 0.1 * k)
+    last = _warm_up_view(0, np.array([2.0, 2.0, 1.2]), 0.1 * (k + 1))
+    yield last.observations[0]  # a plain Observation (one camera) takes the same kernels through its own path

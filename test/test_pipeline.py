@@ -299,3 +299,77 @@ def test_submap_graph_single_submap_then_the_hierarchy_graph():
     lo, hi = p.publish_box()
     np.testing.assert_allclose(lo, [-0.05, -0.05, -0.05])
     np.testing.assert_allclose(hi, [1.05, 2.05, 3.05])
+
+
+_KERNELS_AFTER_WARM_UP = r"""
+import json, sys
+import numpy as np
+from numba.core.dispatcher import Dispatcher
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.data.sim import PANO_FACES, iter_frames, make_scene
+from gem_occ_ros.pipeline import MappingPipeline
+
+
+def signatures():
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("gem_occ_ros") and mod is not None:
+            for v in vars(mod).values():
+                if isinstance(v, Dispatcher):
+                    out[f"{v.py_func.__module__}.{v.py_func.__name__}"] = len(v.signatures)
+    return out
+
+
+scene = make_scene("building", 0, floors=1)
+groups = [f.observation for f in iter_frames(scene, 0, frames=int(sys.argv[1]), pano=True, pano_size=24)]
+p = MappingPipeline(MapperConfig(cameras=[f"cam_{f}" for f in PANO_FACES]))  # the default config otherwise
+p.warm_up()
+before = signatures()
+for g in groups:
+    with p.locked_mapper() as m:
+        m.integrate(g)
+with p.locked_mapper() as m:
+    events = [e[0] for e in m.hierarchy.events]
+lo, hi = scene.bounds()
+p.query(np.random.default_rng(0).uniform(lo, hi, (2000, 3)))
+p.query_box(lo, hi, 0.1)
+p.occupied_voxels()
+p.save(sys.argv[2])
+p.load(sys.argv[2])
+p.query_box(lo, hi, 0.05)
+after = signatures()
+print(json.dumps({
+    "new": {k: [before.get(k, 0), n] for k, n in after.items() if n > before.get(k, 0)},
+    "deactivated": events.count("deactivate"),
+}))
+"""
+
+
+def test_warm_up_compiles_every_kernel_a_multi_room_run_uses(tmp_path):
+    """After the node's warm-up, mapping a building (rooms leave the local cache as compact submaps) and querying,
+    saving and loading it compile nothing more: no first frame or first box query waits for numba.
+
+    Checked in a fresh interpreter, on the kernels' compiled signatures (a kernel loaded from numba's disk cache
+    counts as compiled too), so the other tests of this session do not hide a kernel the warm-up misses.
+    """
+    pytest.importorskip("numba")
+    import json
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-c", _KERNELS_AFTER_WARM_UP, "20", str(tmp_path / "m.gemocc")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["deactivated"] >= 1, out  # the run did take rooms out of the cache (else the check is vacuous)
+    assert out["new"] == {}, f"kernels first compiled after the warm-up (name: [before, after]): {out['new']}"
+
+
+def test_warm_up_of_a_mapper_that_cannot_is_a_warning_not_an_error():
+    warnings: list[str] = []
+    p = MappingPipeline(config(), mapper=FakeMapper(), on_warning=warnings.append)
+    assert p.warm_up() >= 0.0
+    assert len(warnings) == 1 and "warm-up failed" in warnings[0]
+    assert p.stats().integrated == 0 and p.map_version == 0  # the real map is untouched
