@@ -255,10 +255,10 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     try:
         client = GemOccClient(cameras, context=ctx)
         with step("start gem_occ_node"):
-            client.wait_for_node(timeout=60.0)
-            # Its topics and services exist before it spins (it warms its kernels up first: ~30 s on a cold
-            # numba cache); the first /diagnostics comes from its executor, so inputs are read from then on.
-            client.wait_for(lambda: client.diag_count > 0, 180.0, what="the node's first /diagnostics")
+            # The node opens its topics and services only after its kernel warm-up (~45 s on a cold numba
+            # cache, ~1 s later); the first /diagnostics then says its executor spins and reads the inputs.
+            client.wait_for_node(timeout=180.0)
+            client.wait_for(lambda: client.diag_count > 0, 60.0, what="the node's first /diagnostics")
         with step(f"play the bag over ROS 2 (rate {rate:g})"):
             image_topic = f"/{cameras[0]}/image"
             play_cmd = [sys.executable, "-m", "gem_occ_ros.cli", "play", str(out / "bag"), "--rate", str(rate),

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -36,13 +37,20 @@ _TYPES = {"image": Image, "camera_info": CameraInfo, "pose": PoseStamped, "depth
 class GemOccClient:
     """Talks to ``gem_occ_node`` over DDS.
 
+    Received outputs are kept in bounded deques (``clouds``, ``graphs``, ``graph_markers``: the latest
+    ``keep`` of each, newest last); ``cloud_count`` / ``graph_count`` / ``markers_count`` count all that arrived.
+
     Args:
         cameras: Camera namespaces to publish for.
         context: rclpy Context (default: the global one, which must be initialised).
         reliable: Publish inputs reliably (the node's best-effort subscriptions accept both).
+        keep: How many of the latest clouds, graphs and marker arrays to keep (a long run at the publish rate
+            would otherwise hold every map the node ever sent).
     """
 
-    def __init__(self, cameras: list[str] | None = None, *, context=None, reliable: bool = True) -> None:
+    def __init__(self, cameras: list[str] | None = None, *, context=None, reliable: bool = True, keep: int = 8) -> None:
+        if keep < 1:
+            raise ValueError(f"keep: must be at least 1, got {keep}")
         self.cameras = cameras or ["camera"]
         self.node = rclpy.create_node("gem_occ_client", context=context)
         qos = QoSProfile(
@@ -56,9 +64,10 @@ class GemOccClient:
         self.tf_pub = self.node.create_publisher(TFMessage, "/tf", tf_qos())
         self.tf_static_pub = self.node.create_publisher(TFMessage, "/tf_static", tf_static_qos())
         self._lock = threading.Lock()
-        self.clouds: list[PointCloud2] = []
-        self.graphs: list[SubmapGraph] = []
-        self.graph_markers: list[MarkerArray] = []
+        self.clouds: deque[PointCloud2] = deque(maxlen=keep)
+        self.graphs: deque[SubmapGraph] = deque(maxlen=keep)
+        self.graph_markers: deque[MarkerArray] = deque(maxlen=keep)
+        self.cloud_count = self.graph_count = self.markers_count = 0
         self.diagnostics: dict[str, str] = {}
         self.diag_count = 0
         self.node.create_subscription(PointCloud2, "gem_occ/occupied_voxels", self._on_cloud, map_output_qos())
@@ -99,21 +108,29 @@ class GemOccClient:
     def _on_cloud(self, msg: PointCloud2) -> None:
         with self._lock:
             self.clouds.append(msg)
+            self.cloud_count += 1
 
     def _on_graph(self, msg: SubmapGraph) -> None:
         with self._lock:
             self.graphs.append(msg)
+            self.graph_count += 1
 
     def _on_markers(self, msg: MarkerArray) -> None:
         with self._lock:
             self.graph_markers.append(msg)
+            self.markers_count += 1
+
+    def latest_cloud(self) -> PointCloud2 | None:
+        """The last occupied_voxels cloud received (None before any)."""
+        with self._lock:
+            return self.clouds[-1] if self.clouds else None
 
     def latest_graph(self) -> tuple[SubmapGraph | None, MarkerArray | None, int]:
-        """The last SubmapGraph and MarkerArray received (None before any) and how many graphs arrived."""
+        """The last SubmapGraph and MarkerArray received (None before any) and how many graphs arrived in all."""
         with self._lock:
             graph = self.graphs[-1] if self.graphs else None
             markers = self.graph_markers[-1] if self.graph_markers else None
-            return graph, markers, len(self.graphs)
+            return graph, markers, self.graph_count
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -141,8 +158,12 @@ class GemOccClient:
         raise AssertionError(f"timed out after {timeout} s waiting for {what}; diagnostics: {self.diagnostics}")
 
     # ------------------------------------------------------------------- inputs
-    def wait_for_node(self, timeout: float = 30.0) -> None:
-        """Wait until the node subscribes to our image topics and its services are up."""
+    def wait_for_node(self, timeout: float = 120.0) -> None:
+        """Wait until the node subscribes to our input topics and its services are up.
+
+        The node opens both only after its kernel warm-up (up to a minute on the first start after an
+        install, when numba compiles them), so from then on it reads what is sent.
+        """
         self.wait_for(
             lambda: all(pub.get_subscription_count() > 0 for (_, s), pub in self.pubs.items() if s not in ("pose",)),
             timeout,

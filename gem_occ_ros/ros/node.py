@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import declare_config
 from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
-from gem_occ_ros.ros.services import MapServices, resolve_map_path
+from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
 
 __all__ = ["GemOccNode", "main"]
 
@@ -75,20 +76,48 @@ class GemOccNode(Node):
         self._published_pose: np.ndarray | None = None
         self._saved_version = 0
 
+        # Warm up first, then open the inputs and services: the first warm-up after an install compiles the
+        # numba kernels (~45 s), and a node whose topics exist while it cannot spin loses whatever is sent
+        # meanwhile (a bag played as soon as the topics appear). Clients wait for the subscriptions.
+        self.get_logger().info(
+            "warming up the mapping kernels before opening topics and services "
+            "(the first start after an install compiles them: up to a minute; later starts ~1 s)"
+        )
+        warm = self.pipeline.warm_up()
+
         # Callback groups: inputs (cheap, sequential), services, and outputs can run at the same time.
         self._inputs = MutuallyExclusiveCallbackGroup()
         self._srv_group = MutuallyExclusiveCallbackGroup()
         self._out_group = MutuallyExclusiveCallbackGroup()
         self._diag_group = MutuallyExclusiveCallbackGroup()  # never starved by a slow cloud
 
+        out_qos = map_output_qos()
+        self.cloud_pub = self.create_publisher(PointCloud2, "gem_occ/occupied_voxels", out_qos)
+        self.graph_pub = self.create_publisher(SubmapGraph, "gem_occ/submap_graph", out_qos)
+        self.markers_pub = self.create_publisher(MarkerArray, "gem_occ/submap_graph_markers", out_qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="gem_occ_worker", daemon=True)
+        self._worker.start()
+
         qos = input_qos(nc)
+        streams = ["image", "camera_info", "depth", "semantic"] + (["pose"] if cfg.pose_source == "topic" else [])
+        handlers = {
+            "image": (Image, self.pipeline.on_image),
+            "camera_info": (CameraInfo, self.pipeline.on_camera_info),
+            "depth": (Image, self.pipeline.on_depth),
+            "semantic": (Image, self.pipeline.on_semantic),
+            "pose": (PoseStamped, self.pipeline.on_pose),
+        }
+        inputs = []
         for cam in cfg.cameras:
-            self._subscribe(Image, f"{cam}/image", qos, cam, self.pipeline.on_image)
-            self._subscribe(CameraInfo, f"{cam}/camera_info", qos, cam, self.pipeline.on_camera_info)
-            self._subscribe(Image, f"{cam}/depth", qos, cam, self.pipeline.on_depth)
-            self._subscribe(Image, f"{cam}/semantic", qos, cam, self.pipeline.on_semantic)
-            if cfg.pose_source == "topic":
-                self._subscribe(PoseStamped, f"{cam}/pose", qos, cam, self.pipeline.on_pose)
+            subs = []
+            for stream in streams:
+                msg_type, handler = handlers[stream]
+                subs.append(self._subscribe(msg_type, f"{cam}/{stream}", qos, cam, handler))
+            base = subs[0].topic_name.rsplit("/", 1)[0]
+            inputs.append(f"{base}/{{{','.join(streams)}}}")
         if cfg.pose_source == "tf":
             self.create_subscription(
                 TFMessage, "/tf", self._guard(lambda m: self.pipeline.on_tf(m, static=False)), tf_qos(),
@@ -98,33 +127,33 @@ class GemOccNode(Node):
                 TFMessage, "/tf_static", self._guard(lambda m: self.pipeline.on_tf(m, static=True)),
                 tf_static_qos(), callback_group=self._inputs,
             )  # fmt: skip
+            inputs.append("/tf, /tf_static")
         self.create_timer(_POLL_PERIOD, self._guard(lambda: self.pipeline.poll()), callback_group=self._inputs)
 
-        out_qos = map_output_qos()
-        self.cloud_pub = self.create_publisher(PointCloud2, "gem_occ/occupied_voxels", out_qos)
-        self.graph_pub = self.create_publisher(SubmapGraph, "gem_occ/submap_graph", out_qos)
-        self.markers_pub = self.create_publisher(MarkerArray, "gem_occ/submap_graph_markers", out_qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if cfg.publish_rate > 0:
             self.create_timer(1.0 / cfg.publish_rate, self._guard(self.publish_map), callback_group=self._out_group)
         self.create_timer(nc.diagnostics_period, self._guard(self.publish_diagnostics), callback_group=self._diag_group)
         if nc.autosave_period > 0:
             self.create_timer(nc.autosave_period, self._guard(self._autosave_tick), callback_group=self._out_group)
 
-        s = self.map_services
-        self.create_service(QueryOccupancy, "gem_occ/query_occupancy", s.query, callback_group=self._srv_group)
-        self.create_service(SaveMap, "gem_occ/save_map", s.save, callback_group=self._srv_group)
-        self.create_service(LoadMap, "gem_occ/load_map", s.load, callback_group=self._srv_group)
-        self.create_service(Trigger, "gem_occ/reset", s.reset, callback_group=self._srv_group)
+        s, log = self.map_services, self.get_logger()
+        services = []
+        for srv_type, name, handler in (
+            (QueryOccupancy, "query_occupancy", s.query),
+            (SaveMap, "save_map", s.save),
+            (LoadMap, "load_map", s.load),
+            (Trigger, "reset", s.reset),
+        ):
+            # Every callback answers: an unexpected error is logged with its traceback and answered success=false.
+            srv = self.create_service(
+                srv_type, f"gem_occ/{name}", service_callback(name, handler, log), callback_group=self._srv_group
+            )
+            services.append(srv.service_name)
 
-        warm = self.pipeline.warm_up()
-        self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._work, name="gem_occ_worker", daemon=True)
-        self._worker.start()
         self.get_logger().info(
-            f"ready: cameras {cfg.cameras}, pose from {cfg.pose_source}, map frame {cfg.map_frame!r}, "
-            f"map_dir {self.map_dir}, queue {nc.queue_size} ({nc.queue_policy}), inputs {nc.input_reliability}; "
-            f"kernels warmed up in {warm:.1f} s"
+            f"ready: {len(cfg.cameras)} camera(s), topics {'; '.join(inputs)} (pose from {cfg.pose_source}, "
+            f"inputs {nc.input_reliability}, queue {nc.queue_size} {nc.queue_policy}); services {', '.join(services)}; "
+            f"map frame {cfg.map_frame!r}, map_dir {self.map_dir}; kernels warmed up in {warm:.1f} s"
         )
 
     # ---------------------------------------------------------------- plumbing
@@ -137,12 +166,15 @@ class GemOccNode(Node):
             except GemOccError as exc:
                 self.get_logger().warning(f"{exc}", throttle_duration_sec=5.0)
             except Exception as exc:
-                self.get_logger().error(f"{type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
+                self.get_logger().error(
+                    f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exception(exc)).rstrip(),
+                    throttle_duration_sec=5.0,
+                )
 
         return wrapped
 
-    def _subscribe(self, msg_type: type, topic: str, qos, cam: str, handler: Callable[[str, Any], None]) -> None:
-        self.create_subscription(
+    def _subscribe(self, msg_type: type, topic: str, qos, cam: str, handler: Callable[[str, Any], None]) -> Any:
+        return self.create_subscription(
             msg_type, topic, self._guard(lambda msg: handler(cam, msg)), qos, callback_group=self._inputs
         )
 
@@ -245,7 +277,18 @@ def main(args: list[str] | None = None) -> int:
     try:
         # spin_once with a timeout (not spin()): the main thread returns to Python often enough to see the flag.
         while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:
+                # A callback without its own guard raised: the executor hands it over here. Say so and keep
+                # spinning; leaving the loop would stop the node and end everything it mapped.
+                node.get_logger().error(
+                    f"a callback raised {type(exc).__name__}: {exc}; the node keeps running\n"
+                    + "".join(traceback.format_exception(exc)).rstrip(),
+                    throttle_duration_sec=5.0,
+                )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,14 +1,20 @@
 """Service handlers of ``gem_occ_node``: query_occupancy, save_map, load_map, reset.
 
-Each handler fills the response and never raises: a refused request answers ``success=False`` with a
-message saying why (size limit, bad resolution, frame without a transform, path outside ``map_dir``).
+Each handler fills the response: a refused request answers ``success=False`` with a message saying why
+(size limit, bad resolution, frame without a transform, path outside ``map_dir``). The node registers them
+through :func:`service_callback`, which turns anything else a handler raises (a bug, an exhausted resource)
+into ``success=False`` naming the error, logged with its traceback: a failing request never takes the node,
+or the map it holds, down.
 """
 
 from __future__ import annotations
 
 import array
 import time
+import traceback
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,7 +23,7 @@ from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
 from gem_occ_ros.errors import GemOccError, InputError
 from gem_occ_ros.pipeline import MappingPipeline
 
-__all__ = ["MapServices", "resolve_map_path"]
+__all__ = ["MapServices", "resolve_map_path", "service_callback"]
 
 
 def resolve_map_path(map_dir: Path, path: str) -> Path:
@@ -40,6 +46,44 @@ def resolve_map_path(map_dir: Path, path: str) -> Path:
 
 def _describe(exc: BaseException) -> str:
     return str(exc) if isinstance(exc, (GemOccError, OSError)) else f"{type(exc).__name__}: {exc}"
+
+
+def service_callback(name: str, handler: Callable[[Any, Any], Any], logger) -> Callable[[Any, Any], Any]:
+    """``handler(request, response)`` as a service callback that always answers.
+
+    An exception the handler lets through (other than the refusals it answers itself) is logged at error
+    level with its traceback, and the response goes out with ``success=False`` and a message naming the
+    service and the error, its data fields emptied. The executor never sees the exception, so the node keeps
+    spinning with its map as it was.
+
+    Args:
+        name: Service name for the messages (``query_occupancy``).
+        handler: Fills and returns the response.
+        logger: rclpy logger (``error``).
+    """
+
+    def callback(request: Any, response: Any) -> Any:
+        try:
+            return handler(request, response)
+        except Exception as exc:
+            detail = f"{type(exc).__name__}: {exc}"
+            logger.error(
+                f"{name}: internal error, answered success=false (the node keeps running): {detail}\n"
+                + "".join(traceback.format_exception(exc)).rstrip()
+            )
+            if hasattr(response, "state"):
+                _clear_query(response)
+            response.success = False
+            response.message = f"{name} failed (internal error) {detail}"
+            return response
+
+    callback.__name__ = callback.__qualname__ = f"{name}_callback"
+    return callback
+
+
+def _clear_query(res: QueryOccupancy.Response) -> None:
+    res.grid_shape = np.zeros(3, dtype=np.uint32)
+    res.state, res.label, res.p_occ, res.label_prob = _u8([]), _u8([]), _f32([]), _f32([])
 
 
 def _u8(values: np.ndarray) -> array.array:
@@ -80,7 +124,7 @@ class MapServices:
             res.success = True
         except GemOccError as exc:
             res.success, res.message = False, str(exc)
-            res.state, res.label, res.p_occ, res.label_prob = _u8([]), _u8([]), _f32([]), _f32([])
+            _clear_query(res)
         finally:
             self.query_latencies.append(time.perf_counter() - t0)
             del self.query_latencies[:-200]

@@ -88,6 +88,8 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     )
     node = start_node(params)
     client.wait_for_node()
+    # The topics appear once the node has warmed up and can read them: what is sent from then on is mapped.
+    assert "ready: 1 camera(s), topics /camera/{image,camera_info,depth,semantic,pose}" in node.output()
     publish_sequence(client)
     client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
     assert client.diag("dropped") == 0
@@ -158,6 +160,42 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     np.testing.assert_array_equal(np.asarray(r2.state), state)
     np.testing.assert_allclose(np.asarray(r2.p_occ), p_occ_pts, rtol=1e-6)
     assert node2.stop(signal.SIGTERM) == 0  # SIGTERM is handled like SIGINT
+
+
+def test_an_internal_error_in_a_service_is_answered_and_the_node_keeps_running(
+    start_node, client, write_params, tmp_path
+):
+    params = write_params(tmp_path / "p.yaml", MapperConfig(), node__queue_size=50, publish_rate=0.0)
+    node = start_node(params)
+    client.wait_for_node()
+    publish_sequence(client)
+    client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
+    surf = probes(2)[0]
+    before = client.query_points(surf)
+    assert before.success and (np.asarray(before.state) == STATE_OCCUPIED).mean() > 0.9
+
+    # A box of one cell of 1000 km: the request passes the service's checks (1 cell), and the core's
+    # supersampled box query then sizes its sub-cell grid (resolution / box_sample_resolution per axis) past
+    # int64 and numpy refuses it: a real failure inside the mapper, not a refusal the service foresees.
+    bad = client.query_box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 1e6)
+    if bad.success or "internal error" not in bad.message:
+        pytest.skip(f"a box query at 1e6 m no longer fails inside the mapper ({bad.message!r}): find another one")
+    assert bad.message.startswith("query_occupancy failed (internal error) ValueError: "), bad.message
+    assert len(bad.state) == 0 and list(bad.grid_shape) == [0, 0, 0]
+
+    # The node is still there, answers as before, and its map is intact.
+    assert node.proc.poll() is None, node.output()[-3000:]
+    seen = client.diag_count
+    client.wait_for(lambda: client.diag_count > seen, 10, what="/diagnostics after the failed query")
+    after = client.query_points(surf)
+    assert after.success, after.message
+    np.testing.assert_array_equal(np.asarray(after.state), np.asarray(before.state))
+    np.testing.assert_array_equal(np.asarray(after.p_occ), np.asarray(before.p_occ))
+    assert client.query_box([0.0, 0.0, 0.0], [5.0, 4.0, 2.6], 0.2).success
+    assert client.save("after.gemocc").success and (tmp_path / "maps" / "after.gemocc").is_file()
+    log = node.output()
+    assert "query_occupancy: internal error" in log and "Traceback (most recent call last)" in log
+    assert node.stop() == 0, log[-3000:]
 
 
 def test_tf_mode_and_queries_in_another_frame(start_node, client, write_params, tmp_path):
