@@ -77,7 +77,7 @@ gem_occ:
       fuse_glimpses: false         # fuse a glimpse of an inactive submap as new Gaussians (else free space only)
       ray_samples: 3               # points per sampled ray that mark touched submaps
       compact_on_deactivate: true  # merge / prune a submap when it leaves the cache
-      compact_merge_scale: 1.0     # merge radius / overlap factor of that pass (1 = the flat maintenance merge)
+      compact_merge_scale: 0.5     # merge radius / overlap factor of that pass (1 = the flat maintenance merge)
       float16: true                # compact encoding of inactive submaps
       memory_budget_mb: 0.0        # MB; 0 = no budget
       budget_policy: offload       # offload | coarsen

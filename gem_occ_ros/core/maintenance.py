@@ -141,14 +141,31 @@ def _merge(
     return merged
 
 
-def maintain(store: GaussianStore, cfg: CoreConfig, *, cursor: int = 0, budget: int | None = None) -> MaintenanceStats:
-    """Prune and merge a slice of ``store`` in place; returns counts and the cursor for the next call."""
+def maintain(
+    store: GaussianStore,
+    cfg: CoreConfig,
+    *,
+    cursor: int = 0,
+    budget: int | None = None,
+    visit: np.ndarray | None = None,
+) -> MaintenanceStats:
+    """Prune and merge a slice of ``store`` in place; returns counts and the cursor for the next call.
+
+    ``visit``: the (sorted) rows to visit instead of the ``budget`` rows from ``cursor`` on (they may still
+    merge with any neighbour).
+    """
     n = store.n
     if n == 0:
         return MaintenanceStats(cursor=0)
     budget = int(cfg.maintenance_budget if budget is None else budget)
     start = int(cursor) % n
-    visit = (start + np.arange(min(budget, n), dtype=np.int64)) % n
+    if visit is None:
+        visit = (start + np.arange(min(budget, n), dtype=np.int64)) % n
+    else:
+        visit = np.asarray(visit, dtype=np.int64)
+        start = 0
+        if visit.size == 0:
+            return MaintenanceStats(cursor=int(cursor))
     dead = np.zeros(n, dtype=bool)
     dead[visit[prune_mask(store, visit, cfg)]] = True
     pruned = int(dead.sum())

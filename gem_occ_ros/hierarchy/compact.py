@@ -3,7 +3,8 @@
 An inactive submap needs no hash links and little precision: centres become int16 steps of ``MU_STEP``
 relative to the submap's anchor (±32 m), covariances float16 in units of ``COV_SCALE`` m² (their entries
 are 1e-5..1e-3 m², a range float16 holds to 1e-3 relative), log-odds and weight float16, the class
-distribution uint8 (renormalized on decode), counts saturate. 40 bytes instead of 118 per Gaussian.
+distribution uint8 (renormalized on decode), counts saturate, stamps stay float64. 44 bytes instead of
+114 (+ 48 of cached precision and the hash links) per Gaussian.
 Without ``float16`` the arrays are kept as they are (only the hash is dropped).
 """
 
@@ -85,7 +86,8 @@ class CompactGaussians:
             "weight": a["weight"].astype(np.float16),
             "count": np.minimum(a["count"], 65535).astype(np.uint16),
             "free_count": np.minimum(a["free_count"], 255).astype(np.uint8),
-            "stamp": a["stamp"].astype(np.float32),
+            # float64: a float32 stamp is 128 s coarse at ROS epoch times.
+            "stamp": a["stamp"].astype(np.float64),
         }
         return cls(out, anchor=anchor, float16=True)
 

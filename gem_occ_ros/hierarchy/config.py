@@ -80,9 +80,10 @@ class HierarchyConfig(ConfigSection):
     # --- compaction and the memory budget
     compact_on_deactivate: bool = param(True, "Run merge / prune over a submap when it leaves the cache")
     compact_merge_scale: float = param(
-        1.0,
+        0.5,
         "The merge pass on deactivation uses mapper.merge_radius and merge_mahalanobis times this (1 = the flat "
-        "memory's merge, run over the whole submap once; smaller keeps more, finer Gaussians)",
+        "memory's merge, run over the whole submap at every deactivation: fewer Gaussians, faster queries, but "
+        "a room left and re-entered often is coarsened again each time)",
         min=0.0,
         max=1.0,
     )

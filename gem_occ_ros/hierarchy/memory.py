@@ -356,9 +356,15 @@ class HierarchicalMemory:
         own = self.owner(self.cache.mu) if self.cache.n else np.zeros(0, np.int32)
         for sid in ids:
             sub = self.cache.subset(own == sid)
+            sm = self.submaps[sid]
             if self.hcfg.compact_on_deactivate and sub.n:
-                maintain(sub, self._compact_cfg(), cursor=0, budget=sub.n)
-            self._store_inactive(self.submaps[sid], sub)
+                # Only what changed since the submap's last compaction is visited: a room left and re-entered
+                # again and again is not merged over and over (each full pass coarsens it a bit more).
+                changed = np.flatnonzero(sub.stamp > sm.compacted_stamp)
+                maintain(sub, self._compact_cfg(), visit=changed)
+            if sub.n:
+                sm.compacted_stamp = max(sm.compacted_stamp, float(sub.stamp.max()))
+            self._store_inactive(sm, sub)
             self.events.append(("deactivate", sid, ()))
         self.cache.remove(np.isin(own, ids))
         self._file_free()
@@ -977,6 +983,7 @@ class HierarchicalMemory:
                 "id": sid, "lo": sm.lo.tolist(), "hi": sm.hi.tolist(), "floor_z": sm.floor_z, "area": sm.area,
                 "last_touch": sm.last_touch, "last_update_ns": sm.last_update_ns, "floor_level": sm.floor_level,
                 "created": sm.created, "num_gaussians": sm.num_gaussians, "active": sm.active,
+                "compacted_stamp": sm.compacted_stamp,
             }  # fmt: skip
             if sm.gaussians is not None:
                 d["float16"] = sm.gaussians.float16
@@ -1031,6 +1038,7 @@ class HierarchicalMemory:
                     sid, np.asarray(d["lo"], float), np.asarray(d["hi"], float), floor_z=float(d["floor_z"]),
                     area=float(d["area"]), last_touch=int(d["last_touch"]), last_update_ns=int(d["last_update_ns"]),
                     floor_level=int(d["floor_level"]), created=int(d["created"]), num_gaussians=int(d["num_gaussians"]),
+                    compacted_stamp=float(d.get("compacted_stamp", -np.inf)),
                 )  # fmt: skip
                 if not d["active"]:
                     g = {k: arrays[f"hier_s{sid}_{k}"] for k in FIELDS}

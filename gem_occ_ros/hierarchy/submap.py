@@ -32,6 +32,7 @@ class Submap:
         last_update_ns: Stamp (ns) of that evidence.
         floor_level: Storey index.
         created: Observation index it was created at.
+        compacted_stamp: Latest Gaussian stamp at its last compaction (Gaussians updated later are new to it).
     """
 
     id: int
@@ -47,6 +48,7 @@ class Submap:
     last_update_ns: int = 0
     floor_level: int = 0
     created: int = 0
+    compacted_stamp: float = -np.inf
 
     @property
     def active(self) -> bool:

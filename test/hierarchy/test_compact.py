@@ -29,7 +29,7 @@ def test_float16_encoding_round_trips_within_its_precision():
     st = _store()
     c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True)
     a = c.to_arrays()
-    assert c.memory_bytes() <= 40 * st.n
+    assert c.memory_bytes() <= 44 * st.n
     # Rows are stored in the order of their x centre (dense queries binary-search x-slabs).
     ref = {k: v[np.argsort(st.mu[:, 0], kind="stable")] for k, v in st.arrays().items()}
     assert np.all(np.diff(a["mu"][:, 0]) >= 0)
@@ -39,6 +39,11 @@ def test_float16_encoding_round_trips_within_its_precision():
     assert np.allclose(a["prob"].sum(axis=1), 1.0, atol=1e-5)
     assert np.array_equal(a["prob"].argmax(axis=1), ref["prob"].argmax(axis=1))
     assert np.array_equal(a["count"], ref["count"]) and np.array_equal(a["free_count"], ref["free_count"])
+    # Stamps keep full precision at ROS epoch times (float32 would be 128 s coarse there).
+    st.stamp[:] = 1.7e9 + np.arange(st.n) * 0.1
+    ep = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True).to_arrays()
+    assert np.array_equal(np.sort(ep["stamp"]), np.sort(st.stamp))
+    ref = {k: v[np.argsort(st.mu[:, 0], kind="stable")] for k, v in st.arrays().items()}
     full = CompactGaussians.from_store(st, anchor=np.zeros(3), float16=False).to_arrays()
     assert all(np.array_equal(full[k], v) for k, v in ref.items())
 
