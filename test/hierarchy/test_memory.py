@@ -197,3 +197,16 @@ def test_a_camera_jump_across_a_corridor_counts_on_the_submaps_it_crosses():
     mem.edges.clear()
     mem._traversal(1, 3, np.array([1.0, 1.0, 1.0]), np.array([5.0, 1.0, 1.0]))
     assert not mem.edges
+
+
+def test_a_room_left_and_reentered_without_new_evidence_is_not_merged_again(mapped_loop):
+    mem = copy.deepcopy(mapped_loop[0])
+    sid = next(s for s in mem.submaps if s != mem.current)
+    mem._deactivate(sid)
+    total = mem.num_gaussians
+    for _ in range(3):
+        mem._activate(sid)
+        mem._deactivate(sid)
+    assert mem.num_gaussians == total
+    # Only Gaussians updated after the last compaction are visited by the next one.
+    assert mem.submaps[sid].compacted_stamp >= max(mem.submaps[sid].gaussians.to_arrays()["stamp"])
