@@ -349,11 +349,16 @@ class GaussianStore:
         """(min, max) corners of the centres, widened by ``sigmas`` standard deviations; None when empty."""
         if self.n == 0:
             return None
-        mu = self.mu.astype(np.float64)
-        if sigmas:
-            ext = sigmas * np.sqrt(np.maximum(self.cov[:, [0, 3, 5]].astype(np.float64), 0.0))
-            return (mu - ext).min(axis=0), (mu + ext).max(axis=0)
-        return mu.min(axis=0), mu.max(axis=0)
+        # Per column: numpy's axis-0 reduction of an (N, 3) array is ~15x slower than three 1-D ones.
+        lo, hi = np.empty(3), np.empty(3)
+        for d, c in enumerate((0, 3, 5)):
+            x = self.mu[:, d].astype(np.float64)
+            if sigmas:
+                ext = sigmas * np.sqrt(np.maximum(self.cov[:, c].astype(np.float64), 0.0))
+                lo[d], hi[d] = (x - ext).min(), (x + ext).max()
+            else:
+                lo[d], hi[d] = x.min(), x.max()
+        return lo, hi
 
     def bytes_per_gaussian(self) -> int:
         """Payload plus hash-link bytes of one Gaussian (derived precision cache: ``cache_bytes_per_gaussian``)."""

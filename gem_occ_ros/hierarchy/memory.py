@@ -393,8 +393,9 @@ class HierarchicalMemory:
             np.bitwise_or.at(masks, inv, cat["masks"])
             sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
             ijk = decode_keys(u)
-            sm.lo = np.minimum(sm.lo, ijk.min(axis=0) * self.free.voxel)
-            sm.hi = np.maximum(sm.hi, (ijk.max(axis=0) + 1) * self.free.voxel)
+            i_lo, i_hi = _minmax(ijk)
+            sm.lo = np.minimum(sm.lo, i_lo * self.free.voxel)
+            sm.hi = np.maximum(sm.hi, (i_hi + 1) * self.free.voxel)
         keep = ~out
         self.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=self.free.voxel)
         self._reset_free_bounds(fa["keys"][keep])
@@ -489,7 +490,8 @@ class HierarchicalMemory:
         f = max(1, round(self.hcfg.segment_voxel / voxel))
         if len(free_ijk):
             ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
-            cells = float(np.prod(ext.max(axis=0) - ext.min(axis=0) + 3)) / f**3
+            e_lo, e_hi = _minmax(ext)
+            cells = float(np.prod(e_hi - e_lo + 3)) / f**3
             if cells > self.hcfg.max_grid_voxels:
                 # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
                 f = int(np.ceil(f * (cells / self.hcfg.max_grid_voxels) ** (1 / 3)))
@@ -777,7 +779,7 @@ class HierarchicalMemory:
                 return query_points(self.cache, self.free, pts, self.cfg)
         if scope in (None, "building"):
             return self._with_free(self._query_accumulated(pts, near), pts, scope)
-        store = self._stores_for(pts.min(axis=0), pts.max(axis=0), scope)
+        store = self._stores_for(*_minmax(pts), scope)
         return self._with_free(query_points(store, None, pts, self.cfg), pts, scope)
 
     def _query_accumulated(self, pts: np.ndarray, near: list[Submap]) -> QueryResult:
@@ -809,7 +811,7 @@ class HierarchicalMemory:
 
     def _with_free(self, r: QueryResult, pts: np.ndarray, scope: Scope) -> QueryResult:
         """Set FREE where the free space of the scope (active cache and inactive submaps near) says so."""
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        lo, hi = _minmax(pts)
         free = np.zeros(len(pts), dtype=bool)
         mc = self.cfg.free_min_count
         if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
@@ -829,7 +831,7 @@ class HierarchicalMemory:
 
     def _any_inside(self, pts: np.ndarray, sm: Submap) -> bool:
         m = self.hcfg.query_margin
-        if not sm.touches(pts.min(axis=0), pts.max(axis=0), margin=m):
+        if not sm.touches(*_minmax(pts), margin=m):
             return False
         return bool(np.any(np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)))
 
