@@ -13,7 +13,8 @@ the HierarchicalMemory. Reported per run:
 - memory MB and MB per m² explored (floor footprint of the observed free space, per storey, same for both);
 - dense-query ms: local boxes (6 x 6 x 3 m at 0.05 m around camera positions along the sequence) and the
   whole building at the evaluation voxel, hierarchical (streamed submap by submap) vs flat;
-- IoU / mIoU of both on the GT grid, over voxels either map observed.
+- IoU / mIoU of both on the GT grid, over voxels either map observed;
+- integrate ms per observation, mean and p95, of both.
 """
 
 from __future__ import annotations
@@ -170,14 +171,14 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     flat_cfg = replace(config, hierarchy=replace(config.hierarchy, enabled=False))
     flat = Mapper(flat_cfg, predictor=object())
     hier = HierarchicalMemory(config)
-    t_flat = t_hier = 0.0
+    f_ms, h_ms = [], []
     for group in evs:
         t = time.perf_counter()
         flat.integrate_evidence(group)
-        t_flat += time.perf_counter() - t
+        f_ms.append(1e3 * (time.perf_counter() - t))
         t = time.perf_counter()
         hier.integrate(group)
-        t_hier += time.perf_counter() - t
+        h_ms.append(1e3 * (time.perf_counter() - t))
 
     floors_z = sorted({r.lo[2] for r in scene.rooms if r.kind != "stairwell"})
     area = _explored_area(flat.free.arrays()["keys"], flat.free.voxel, floors_z)
@@ -238,8 +239,10 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
         "iou_hier": round(100 * m_hier.iou, 2),
         "miou_flat": round(100 * m_flat.miou, 2),
         "miou_hier": round(100 * m_hier.miou, 2),
-        "integrate_ms_flat": round(1e3 * t_flat / len(evs), 1),
-        "integrate_ms_hier": round(1e3 * t_hier / len(evs), 1),
+        "integrate_ms_flat": round(float(np.mean(f_ms)), 1),
+        "integrate_ms_hier": round(float(np.mean(h_ms)), 1),
+        "integrate_p95_ms_flat": round(float(np.percentile(f_ms, 95)), 1),
+        "integrate_p95_ms_hier": round(float(np.percentile(h_ms, 95)), 1),
         "sim_s": round(t_sim, 1),
     }
 
@@ -251,6 +254,8 @@ _COLUMNS = [
     ("local_query_ms_flat", "local q flat"), ("local_query_ms_hier", "local q hier"), ("local_query_ratio", "q x"),
     ("building_query_ms_flat", "bldg q flat"), ("building_query_ms_hier", "bldg q hier"),
     ("iou_flat", "IoU flat"), ("iou_hier", "IoU hier"), ("miou_flat", "mIoU flat"), ("miou_hier", "mIoU hier"),
+    ("integrate_ms_flat", "int ms flat"), ("integrate_ms_hier", "int ms hier"),
+    ("integrate_p95_ms_flat", "p95 flat"), ("integrate_p95_ms_hier", "p95 hier"),
 ]  # fmt: skip
 
 
