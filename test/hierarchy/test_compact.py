@@ -111,3 +111,9 @@ def test_compact_splat_equals_the_decoded_store():
         pa, la, _ = finish_box_sums(a)
         pb, lb, _ = finish_box_sums(b)
         assert np.array_equal(la, lb) and np.allclose(pa, pb, atol=1e-6)
+        # Without the float16 encoding the arrays are the store's own: the same sums as the store.
+        full, ref = box_sums(shape, NUM_CLASSES), box_sums(shape, NUM_CLASSES)
+        CompactGaussians.from_store(st, anchor=np.zeros(3), float16=False).splat_box(bmin, shape, res, cfg, full)
+        accumulate_box_sums(st, bmin, shape, res, cfg, ref)
+        for x, y in zip(full, ref):
+            assert np.allclose(x, y, rtol=1e-6, atol=1e-9)
