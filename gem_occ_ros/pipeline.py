@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import logging
+import math
 import threading
 import time
 from collections import Counter, deque
@@ -510,7 +511,13 @@ class MappingPipeline:
         ext = np.asarray(bbox_max, float) - np.asarray(bbox_min, float)
         if not np.all(np.isfinite(ext)) or np.any(ext <= 0):
             raise InputError(f"bbox_max {list(bbox_max)} must exceed bbox_min {list(bbox_min)} on every axis")
-        return int(np.prod(np.maximum(np.ceil(ext / resolution - 1e-6), 1)))
+        with np.errstate(over="ignore"):
+            per_axis = np.maximum(np.ceil(ext / resolution - 1e-6), 1)
+        if not np.all(np.isfinite(per_axis)):
+            raise InputError(
+                f"box {list(bbox_min)} .. {list(bbox_max)} at {resolution:g} m has more cells than can be counted"
+            )
+        return math.prod(int(v) for v in per_axis)  # exact: a float product overflows for huge boxes
 
     def map_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(min, max) corners of the map, or None while it is empty or the mapper cannot tell."""

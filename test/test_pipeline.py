@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.errors import InputError
 from gem_occ_ros.pipeline import MappingPipeline, RateLimitedLog
 from gem_occ_ros.ros.feed import BoxRoom, frame_messages
 from gem_occ_ros.types import ObservationGroup, QueryResult
@@ -306,6 +307,7 @@ import json, sys
 import numpy as np
 from numba.core.dispatcher import Dispatcher
 from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.errors import InputError
 from gem_occ_ros.data.sim import PANO_FACES, iter_frames, make_scene
 from gem_occ_ros.pipeline import MappingPipeline
 
@@ -373,3 +375,12 @@ def test_warm_up_of_a_mapper_that_cannot_is_a_warning_not_an_error():
     assert p.warm_up() >= 0.0
     assert len(warnings) == 1 and "warm-up failed" in warnings[0]
     assert p.stats().integrated == 0 and p.map_version == 0  # the real map is untouched
+
+
+def test_box_cells_of_huge_boxes_is_counted_or_refused():
+    p = MappingPipeline(config(), mapper=FakeMapper())
+    assert p.box_cells(np.zeros(3), np.array([6.0, 4.0, 2.5]), 0.05) == 120 * 80 * 50
+    # 1e306 x 1e6 x 1e6 cells: more than a float holds, still counted exactly (and refused by any limit).
+    assert p.box_cells(np.zeros(3), np.array([1e300, 1.0, 1.0]), 1e-6) > 10**317
+    with pytest.raises(InputError, match="more cells than can be counted"):
+        p.box_cells(np.zeros(3), np.array([1e300, 1.0, 1.0]), 1e-45)

@@ -86,6 +86,11 @@ def _clear_query(res: QueryOccupancy.Response) -> None:
     res.state, res.label, res.p_occ, res.label_prob = _u8([]), _u8([]), _f32([]), _f32([])
 
 
+def _count(n: int) -> str:
+    """``n`` in full, or its order of magnitude when it is astronomical (box counts are exact big ints)."""
+    return str(n) if n < 10**12 else f"~1e{len(str(n)) - 1}"
+
+
 def _u8(values: np.ndarray) -> array.array:
     out = array.array("B")
     out.frombytes(np.ascontiguousarray(values, dtype=np.uint8).tobytes())
@@ -152,7 +157,7 @@ class MapServices:
             cells = self.pipeline.box_cells(lo, hi, resolution)  # checked before anything is allocated
             if cells > self.max_query_cells:
                 raise InputError(
-                    f"box of {cells} cells at {resolution} m exceeds the limit of {self.max_query_cells} "
+                    f"box of {_count(cells)} cells at {resolution} m exceeds the limit of {self.max_query_cells} "
                     "(node.max_query_cells): use a coarser resolution or a smaller box"
                 )
             shape, r = self.pipeline.query_box(lo, hi, resolution, frame_id=frame, stamp_ns=stamp)

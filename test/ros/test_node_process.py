@@ -174,6 +174,10 @@ def test_an_internal_error_in_a_service_is_answered_and_the_node_keeps_running(
     before = client.query_points(surf)
     assert before.success and (np.asarray(before.state) == STATE_OCCUPIED).mean() > 0.9
 
+    # A box whose cell count overflows a float is refused as too large, like any other.
+    huge = client.query_box([0.0, 0.0, 0.0], [1e300, 1.0, 1.0], 1e-3)
+    assert not huge.success and "cells" in huge.message and "internal error" not in huge.message, huge.message
+
     # A box of one cell of 1000 km: the request passes the service's checks (1 cell), and the core's
     # supersampled box query then sizes its sub-cell grid (resolution / box_sample_resolution per axis) past
     # int64 and numpy refuses it: a real failure inside the mapper, not a refusal the service foresees.
