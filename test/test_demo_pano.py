@@ -11,8 +11,8 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 16  # viewpoints 1.2 m apart: enough tour to leave the first room (the hierarchy segments every 10)
-# One group per second: even on a cold numba cache (the hierarchy's kernels compile on first use, a 4 s
-# integrate) the queue absorbs it and at least 11 groups reach the map, so it is segmented into rooms.
+# One group per second: the node's queue absorbs the normal integrate spikes, and at least 11 groups reach
+# the map, so it is segmented into rooms.
 RATE = 1.0
 
 

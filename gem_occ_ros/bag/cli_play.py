@@ -23,7 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TOPIC",
         help="wait until TOPIC has a subscriber before starting (repeatable)",
     )
-    parser.add_argument("--wait-timeout", type=float, default=30.0, help="seconds to wait for --wait-for topics")
+    parser.add_argument(
+        "--wait-timeout",
+        type=float,
+        default=120.0,
+        help="seconds to wait for --wait-for topics (a node warms up before it subscribes: ~45 s, cold numba cache)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 

@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         try:
             client = GemOccClient(context=ctx)
             try:
-                client.wait_for_node(timeout=60.0)
+                client.wait_for_node()
             except AssertionError as exc:
                 raise GemOccError(f"gem_occ_node did not come up: {exc}\n{log.read_text()[-2000:]}") from exc
             latencies: list[float] = []

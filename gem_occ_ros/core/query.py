@@ -363,6 +363,13 @@ def query_box_with(
     bmin = np.asarray(bbox_min, dtype=np.float64).reshape(3)
     sub = math.ceil(float(resolution) / cfg.box_sample_resolution - 1e-6)
     if sub > 1:
+        total = math.prod(int(v) for v in shape) * sub**3
+        if total > MAX_BOX_CELLS:
+            raise InputError(
+                f"box query at resolution {resolution:g} m is evaluated on {sub}^3 sub-cells of "
+                f"box_sample_resolution {cfg.box_sample_resolution:g} m per cell: {total} sub-cells exceed the "
+                f"limit of {MAX_BOX_CELLS}; use a finer resolution or a smaller box"
+            )
         return _query_box_supersampled(splat, free_cells, bmin, shape, float(resolution), sub, cfg, n_classes)
     sums = box_sums(shape, n_classes)
     splat(bmin, shape, float(resolution), sums)

@@ -144,3 +144,10 @@ def test_coarse_box_keeps_a_thin_wall_that_centre_sampling_misses(res):
     # Centre sampling alone (what a point query at the cell centres sees) finds nothing there.
     centres = box_centres(lo, shape, res)
     assert (query_points(s, None, centres, cfg).state != STATE_OCCUPIED).all()
+
+
+def test_a_box_too_coarse_to_supersample_is_refused_naming_it():
+    store = GaussianStore(0.1)
+    for res in (100.0, 1e6):  # one coarse cell = (res / 0.05)^3 sub-cells
+        with pytest.raises(InputError, match="sub-cells"):
+            query_box(store, None, np.zeros(3), np.ones(3), res, CoreConfig())

@@ -162,9 +162,7 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     assert node2.stop(signal.SIGTERM) == 0  # SIGTERM is handled like SIGINT
 
 
-def test_an_internal_error_in_a_service_is_answered_and_the_node_keeps_running(
-    start_node, client, write_params, tmp_path
-):
+def test_boxes_too_large_to_evaluate_are_refused_and_the_map_is_kept(start_node, client, write_params, tmp_path):
     params = write_params(tmp_path / "p.yaml", MapperConfig(), node__queue_size=50, publish_rate=0.0)
     node = start_node(params)
     client.wait_for_node()
@@ -178,14 +176,11 @@ def test_an_internal_error_in_a_service_is_answered_and_the_node_keeps_running(
     huge = client.query_box([0.0, 0.0, 0.0], [1e300, 1.0, 1.0], 1e-3)
     assert not huge.success and "cells" in huge.message and "internal error" not in huge.message, huge.message
 
-    # A box of one cell of 1000 km: the request passes the service's checks (1 cell), and the core's
-    # supersampled box query then sizes its sub-cell grid (resolution / box_sample_resolution per axis) past
-    # int64 and numpy refuses it: a real failure inside the mapper, not a refusal the service foresees.
+    # A box of one cell of 1000 km: one cell for the service's checks, but sampled at box_sample_resolution
+    # it is 2e7^3 sub-cells; refused with that named, not attempted (it used to fail inside numpy).
     bad = client.query_box([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 1e6)
-    if bad.success or "internal error" not in bad.message:
-        pytest.skip(f"a box query at 1e6 m no longer fails inside the mapper ({bad.message!r}): find another one")
-    assert bad.message.startswith("query_occupancy failed (internal error) ValueError: "), bad.message
-    assert len(bad.state) == 0 and list(bad.grid_shape) == [0, 0, 0]
+    assert not bad.success and "sub-cells" in bad.message and "internal error" not in bad.message, bad.message
+    assert len(bad.state) == 0
 
     # The node is still there, answers as before, and its map is intact.
     assert node.proc.poll() is None, node.output()[-3000:]
@@ -197,9 +192,7 @@ def test_an_internal_error_in_a_service_is_answered_and_the_node_keeps_running(
     np.testing.assert_array_equal(np.asarray(after.p_occ), np.asarray(before.p_occ))
     assert client.query_box([0.0, 0.0, 0.0], [5.0, 4.0, 2.6], 0.2).success
     assert client.save("after.gemocc").success and (tmp_path / "maps" / "after.gemocc").is_file()
-    log = node.output()
-    assert "query_occupancy: internal error" in log and "Traceback (most recent call last)" in log
-    assert node.stop() == 0, log[-3000:]
+    assert node.stop() == 0, node.output()[-3000:]
 
 
 def test_tf_mode_and_queries_in_another_frame(start_node, client, write_params, tmp_path):
