@@ -98,6 +98,13 @@ class CompactGaussians:
             return {k: np.asarray(v, dtype=FIELDS[k][1]) for k, v in a.items()}
         return self._decode(a)
 
+    def decode_fields(self, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Full-precision arrays of some fields only (e.g. what free-space evidence reads)."""
+        a = self._load()
+        if not self.float16:
+            return {k: np.asarray(a[k], dtype=FIELDS[k][1]) for k in names}
+        return self._decode({k: a[k] for k in names})
+
     def _decode(self, a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = {}
         for k, v in a.items():

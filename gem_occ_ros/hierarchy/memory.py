@@ -1082,7 +1082,7 @@ class _BetaView:
     """What ``core.freespace`` reads and updates of a store, decoded from an inactive submap's arrays."""
 
     def __init__(self, g: CompactGaussians) -> None:
-        a = g.to_arrays()
+        a = g.decode_fields(("mu", "cov", "logodds", "free_count"))
         self.mu, self.cov = a["mu"], a["cov"]
         self.logodds, self.free_count = a["logodds"], a["free_count"]
         self.n = g.n
