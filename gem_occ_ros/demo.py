@@ -260,9 +260,11 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             client.wait_for_node(timeout=180.0)
             client.wait_for(lambda: client.diag_count > 0, 60.0, what="the node's first /diagnostics")
         with step(f"play the bag over ROS 2 (rate {rate:g})"):
-            image_topic = f"/{cameras[0]}/image"
+            # Every stream of every camera, so no first message (best-effort) goes to a topic not matched yet.
+            played_topics = [t for t in sorted(bag.counts) if any(t.startswith(f"/{c}/") for c in cameras)]
+            waits = [a for t in played_topics for a in ("--wait-for", t)]
             play_cmd = [sys.executable, "-m", "gem_occ_ros.cli", "play", str(out / "bag"), "--rate", str(rate),
-                        "--wait-for", image_topic]  # fmt: skip
+                        *waits]  # fmt: skip
             t_play = time.perf_counter()
             played = subprocess.run(play_cmd, env=env, capture_output=False, stdout=subprocess.PIPE, text=True)
             play_s = time.perf_counter() - t_play

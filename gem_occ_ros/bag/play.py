@@ -21,6 +21,8 @@ from typing import Any, TextIO
 from gem_occ_ros.bag.reader import BagReader, TopicInfo
 from gem_occ_ros.errors import DataError
 
+_MATCH_GRACE_S = 0.5
+
 __all__ = ["PlayReport", "Player", "message_class"]
 
 _PLAIN_PERIOD = 5.0  # s between progress lines when the output is not a terminal
@@ -159,6 +161,10 @@ class Player:
             time.sleep(0.05)
         if waiting:
             self.warn(f"no subscriber on {', '.join(waiting)} after {self.wait_timeout:.0f} s; playing anyway")
+        elif self.wait_for:
+            # A publisher sees the match before the subscriber has matched it back; a first best-effort sample
+            # sent in between is lost. Give the other side's discovery a moment.
+            time.sleep(_MATCH_GRACE_S)
 
     def run(self) -> PlayReport:
         """Play (until the end, or forever with ``loop``); returns what was published."""
