@@ -65,31 +65,33 @@ class CompactGaussians:
     @classmethod
     def from_store(cls, store: GaussianStore, *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
         """Encode the live Gaussians of ``store``, in the order of their x centre."""
-        a = store.arrays()
-        order = np.argsort(a["mu"][:, 0], kind="stable")
-        a = {k: v[order] for k, v in a.items()}
-        if not float16:
-            return cls(a, anchor=anchor, float16=False)
+        return cls.from_arrays(store.arrays(), anchor=anchor, float16=float16)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
+        """Encode full-precision field arrays (as ``GaussianStore.arrays``), in the order of their x centre."""
+        order = np.argsort(arrays["mu"][:, 0], kind="stable")
+        a = {k: np.asarray(arrays[k], dtype=FIELDS[k][1])[order] for k in FIELDS}
         anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
-        rel = np.round((a["mu"].astype(np.float64) - anchor) / MU_STEP)
-        if len(rel) and np.abs(rel).max() > 32767:
-            # A submap larger than ±32 m does not fit int16 steps: keep it uncompressed.
+        encoded = _encode(a, anchor) if float16 else None
+        if encoded is None:
             return cls(a, anchor=anchor, float16=False)
-        prob = a["prob"]
-        pmax = np.maximum(prob.max(axis=1, keepdims=True), 1e-12) if len(prob) else prob
-        out = {
-            "mu": rel.astype(np.int16),
-            "cov": (a["cov"] / COV_SCALE).astype(np.float16),
-            "logodds": a["logodds"].astype(np.float16),
-            # Scaled to the row maximum so the dominant class keeps full resolution.
-            "prob": np.round(prob / pmax * 255.0).astype(np.uint8),
-            "weight": a["weight"].astype(np.float16),
-            "count": np.minimum(a["count"], 65535).astype(np.uint16),
-            "free_count": np.minimum(a["free_count"], 255).astype(np.uint8),
-            # float64: a float32 stamp is 128 s coarse at ROS epoch times.
-            "stamp": a["stamp"].astype(np.float64),
-        }
-        return cls(out, anchor=anchor, float16=True)
+        return cls(encoded, anchor=anchor, float16=True)
+
+    def extended(self, arrays: dict[str, np.ndarray]) -> CompactGaussians:
+        """These Gaussians plus more (full-precision arrays), encoding only the new ones (x order kept)."""
+        if len(arrays["mu"]) == 0:
+            return self
+        if self.float16:
+            new = _encode({k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}, self.anchor)
+            if new is None:  # beyond the int16 range of this anchor: re-encode all of it
+                both = {k: np.concatenate([v, arrays[k]]) for k, v in self.to_arrays().items()}
+                return CompactGaussians.from_arrays(both, anchor=self.anchor, float16=True)
+        else:
+            new = {k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}
+        old = self._load()
+        return CompactGaussians({k: np.concatenate([old[k], new[k]]) for k in old}, anchor=self.anchor,
+                                float16=self.float16)  # fmt: skip
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Full-precision field arrays (as ``GaussianStore.arrays``)."""
@@ -219,6 +221,28 @@ class CompactGaussians:
         if self._arrays is None:
             return 0
         return int(sum(v.nbytes for v in self._arrays.values()))
+
+
+def _encode(a: dict[str, np.ndarray], anchor: np.ndarray) -> dict[str, np.ndarray] | None:
+    """The float16 encoding of full-precision arrays relative to ``anchor``; None when a centre is farther
+    than int16 steps reach (±32 m)."""
+    rel = np.round((a["mu"].astype(np.float64) - anchor) / MU_STEP)
+    if len(rel) and np.abs(rel).max() > 32767:
+        return None
+    prob = a["prob"]
+    pmax = np.maximum(prob.max(axis=1, keepdims=True), 1e-12) if len(prob) else prob
+    return {
+        "mu": rel.astype(np.int16),
+        "cov": (a["cov"] / COV_SCALE).astype(np.float16),
+        "logodds": a["logodds"].astype(np.float16),
+        # Scaled to the row maximum so the dominant class keeps full resolution.
+        "prob": np.round(prob / pmax * 255.0).astype(np.uint8),
+        "weight": a["weight"].astype(np.float16),
+        "count": np.minimum(a["count"], 65535).astype(np.uint16),
+        "free_count": np.minimum(a["free_count"], 255).astype(np.uint8),
+        # float64: a float32 stamp is 128 s coarse at ROS epoch times.
+        "stamp": a["stamp"].astype(np.float64),
+    }
 
 
 _SPLAT_FIELDS = ("mu", "cov", "logodds", "prob")

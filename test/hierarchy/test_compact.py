@@ -117,3 +117,24 @@ def test_compact_splat_equals_the_decoded_store():
         accumulate_box_sums(st, bmin, shape, res, cfg, ref)
         for x, y in zip(full, ref):
             assert np.allclose(x, y, rtol=1e-6, atol=1e-9)
+
+
+def test_extending_encodes_only_the_newcomers_and_keeps_x_order():
+    st = _store(800, seed=7)
+    a = st.arrays()
+    first = {k: v[:500] for k, v in a.items()}
+    more = {k: v[500:] for k, v in a.items()}
+    anchor = np.array([5.0, 0.0, 0.0])
+    grown = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).extended(more)
+    whole = CompactGaussians.from_arrays(a, anchor=anchor, float16=True)
+    assert grown.n == whole.n == 800 and np.all(np.diff(grown.arrays()["mu"][:, 0]) >= 0)
+    # The same rows, encoded the same way (ties in x may come in another order).
+    key = lambda c: np.lexsort(c.arrays()["mu"].T[::-1])  # noqa: E731
+    for k in whole.arrays():
+        assert np.array_equal(grown.arrays()[k][key(grown)], whole.arrays()[k][key(whole)]), k
+    # Newcomers beyond the int16 reach of the anchor: the whole submap is re-encoded (uncompressed, as
+    # from_store keeps a submap wider than ±32 m).
+    far = {k: v.copy() for k, v in more.items()}
+    far["mu"] = far["mu"] + np.array([40.0, 0.0, 0.0], np.float32)
+    wide = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).extended(far)
+    assert wide.n == 800 and not wide.float16 and np.abs(wide.to_arrays()["mu"][:, 0].max() - far["mu"][:, 0].max()) < 1e-3

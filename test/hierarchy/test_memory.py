@@ -203,6 +203,9 @@ def test_a_room_left_and_reentered_without_new_evidence_is_not_merged_again(mapp
     mem = copy.deepcopy(mapped_loop[0])
     sid = next(s for s in mem.submaps if s != mem.current)
     mem._deactivate(sid)
+    # One cycle folds in what was handed to the inactive room since its last compaction (appended unmerged).
+    mem._activate(sid)
+    mem._deactivate(sid)
     total = mem.num_gaussians
     for _ in range(3):
         mem._activate(sid)
