@@ -137,4 +137,6 @@ def test_extending_encodes_only_the_newcomers_and_keeps_x_order():
     far = {k: v.copy() for k, v in more.items()}
     far["mu"] = far["mu"] + np.array([40.0, 0.0, 0.0], np.float32)
     wide = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).extended(far)
-    assert wide.n == 800 and not wide.float16 and np.abs(wide.to_arrays()["mu"][:, 0].max() - far["mu"][:, 0].max()) < 1e-3
+    assert (
+        wide.n == 800 and not wide.float16 and np.abs(wide.to_arrays()["mu"][:, 0].max() - far["mu"][:, 0].max()) < 1e-3
+    )
