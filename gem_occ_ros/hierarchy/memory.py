@@ -998,7 +998,8 @@ class HierarchicalMemory:
                 "id": sid, "lo": sm.lo.tolist(), "hi": sm.hi.tolist(), "floor_z": sm.floor_z, "area": sm.area,
                 "last_touch": sm.last_touch, "last_update_ns": sm.last_update_ns, "floor_level": sm.floor_level,
                 "created": sm.created, "num_gaussians": sm.num_gaussians, "active": sm.active,
-                "compacted_stamp": sm.compacted_stamp,
+                # None until compacted: the header is plain JSON (no -Infinity).
+                "compacted_stamp": sm.compacted_stamp if np.isfinite(sm.compacted_stamp) else None,
             }  # fmt: skip
             if sm.gaussians is not None:
                 d["float16"] = sm.gaussians.float16
@@ -1053,7 +1054,7 @@ class HierarchicalMemory:
                     sid, np.asarray(d["lo"], float), np.asarray(d["hi"], float), floor_z=float(d["floor_z"]),
                     area=float(d["area"]), last_touch=int(d["last_touch"]), last_update_ns=int(d["last_update_ns"]),
                     floor_level=int(d["floor_level"]), created=int(d["created"]), num_gaussians=int(d["num_gaussians"]),
-                    compacted_stamp=float(d.get("compacted_stamp", -np.inf)),
+                    compacted_stamp=-np.inf if d.get("compacted_stamp") is None else float(d["compacted_stamp"]),
                 )  # fmt: skip
                 if not d["active"]:
                     g = {k: arrays[f"hier_s{sid}_{k}"] for k in FIELDS}

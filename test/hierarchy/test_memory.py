@@ -213,3 +213,19 @@ def test_a_room_left_and_reentered_without_new_evidence_is_not_merged_again(mapp
     assert mem.num_gaussians == total
     # Only Gaussians updated after the last compaction are visited by the next one.
     assert mem.submaps[sid].compacted_stamp >= max(mem.submaps[sid].gaussians.to_arrays()["stamp"])
+
+
+def test_saved_hierarchy_header_is_strict_json(mapped_loop, tmp_path):
+    import json
+
+    from gem_occ_ros.hierarchy.mapper import write_hierarchical_map
+
+    mem = mapped_loop[0]
+    path = tmp_path / "m.gemocc"
+    write_hierarchical_map(path, mem.config, mem)
+    head, _ = read_map_file(path)
+    json.dumps(head, allow_nan=False)  # raises on NaN / Infinity, which other JSON readers reject
+    back = HierarchicalMemory.from_state(mem.config, head["hierarchy"], read_map_file(path)[1])
+    assert {s: b.compacted_stamp for s, b in back.submaps.items()} == {
+        s: b.compacted_stamp for s, b in mem.submaps.items()
+    }
