@@ -13,7 +13,8 @@ the HierarchicalMemory. Reported per run:
 - memory MB and MB per m² explored (floor footprint of the observed free space, per storey, same for both);
 - dense-query ms: local boxes (6 x 6 x 3 m at 0.05 m around camera positions along the sequence) and the
   whole building at the evaluation voxel, hierarchical (streamed submap by submap) vs flat;
-- IoU / mIoU of both on the GT grid, over voxels either map observed;
+- IoU / mIoU of both on the GT grid, over voxels either map observed, and over the voxels the sequence's
+  depth observed (``*_seen``: one mask for both, independent of the maps);
 - integrate ms per observation, mean and p95, of both.
 """
 
@@ -159,12 +160,15 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
                  local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
     """Map one simulated building with both memories; returns the row of the table."""
     from gem_occ_ros.core.mapper import Mapper
-    from gem_occ_ros.data.metrics import occupancy_metrics
+    from gem_occ_ros.data.metrics import observed_mask, occupancy_metrics
     from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 
     t0 = time.perf_counter()
     obs = _sequence(scene, seed, pano=pano, frames=frames, size=size, pano_size=pano_size)
     evs = _evidence(obs, config)
+    # What the sequence's depth observed: a fixed mask for both memories (the "either map knows" mask moves
+    # with each map). Depth only, the images are dropped.
+    views = [(o.K, o.T_world_cam, o.depth) for g in obs for o in (list(g) if hasattr(g, "observations") else [g])]
     del obs
     t_sim = time.perf_counter() - t0
 
@@ -204,6 +208,9 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     known = (r_flat.state != STATE_UNKNOWN) | (r_hier.state != STATE_UNKNOWN)
     m_flat = occupancy_metrics(r_flat.state, r_flat.label, gt, known=known)
     m_hier = occupancy_metrics(r_hier.state, r_hier.label, gt, known=known)
+    seen = observed_mask(grid, views)
+    s_flat = occupancy_metrics(r_flat.state, r_flat.label, gt, known=seen)
+    s_hier = occupancy_metrics(r_hier.state, r_hier.label, gt, known=seen)
 
     mb_flat = flat.memory_bytes() / 1e6
     mb_hier = hier.memory_bytes() / 1e6
@@ -239,6 +246,10 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
         "iou_hier": round(100 * m_hier.iou, 2),
         "miou_flat": round(100 * m_flat.miou, 2),
         "miou_hier": round(100 * m_hier.miou, 2),
+        "iou_seen_flat": round(100 * s_flat.iou, 2),
+        "iou_seen_hier": round(100 * s_hier.iou, 2),
+        "miou_seen_flat": round(100 * s_flat.miou, 2),
+        "miou_seen_hier": round(100 * s_hier.miou, 2),
         "integrate_ms_flat": round(float(np.mean(f_ms)), 1),
         "integrate_ms_hier": round(float(np.mean(h_ms)), 1),
         "integrate_p95_ms_flat": round(float(np.percentile(f_ms, 95)), 1),
@@ -254,6 +265,7 @@ _COLUMNS = [
     ("local_query_ms_flat", "local q flat"), ("local_query_ms_hier", "local q hier"), ("local_query_ratio", "q x"),
     ("building_query_ms_flat", "bldg q flat"), ("building_query_ms_hier", "bldg q hier"),
     ("iou_flat", "IoU flat"), ("iou_hier", "IoU hier"), ("miou_flat", "mIoU flat"), ("miou_hier", "mIoU hier"),
+    ("iou_seen_flat", "IoU seen flat"), ("iou_seen_hier", "IoU seen hier"),
     ("integrate_ms_flat", "int ms flat"), ("integrate_ms_hier", "int ms hier"),
     ("integrate_p95_ms_flat", "p95 flat"), ("integrate_p95_ms_hier", "p95 hier"),
 ]  # fmt: skip

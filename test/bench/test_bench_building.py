@@ -26,6 +26,7 @@ def test_bench_building_reports_both_memories_on_the_same_evidence(tmp_path):
     # The hierarchy holds the same map in less memory, with (almost) the same accuracy.
     assert row["mb_hier"] < row["mb_flat"] and row["mb_per_m2_hier"] < row["mb_per_m2_flat"]
     assert abs(row["iou_hier"] - row["iou_flat"]) < 2.0 and row["iou_flat"] > 50
+    assert abs(row["iou_seen_hier"] - row["iou_seen_flat"]) < 2.0 and row["iou_seen_flat"] > 20
     for key in ("local_query_ms_flat", "local_query_ms_hier", "building_query_ms_flat", "building_query_ms_hier",
                 "integrate_p95_ms_flat", "integrate_p95_ms_hier"):  # fmt: skip
         assert row[key] > 0
