@@ -110,11 +110,12 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     8 ms for one int64 key per row (measured on the 225k-Gaussian demo map), in the publish timer, where it
     also holds the GIL the integrating worker needs.
     """
-    if ijk.shape[0] == 0 or int(ijk.max()) >= 1 << 21:
+    from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+
+    # Packed keys sort x-major like the rows do, within their range of ±2^20 cells.
+    if ijk.shape[0] == 0 or int(ijk.max()) >= 1 << 20:
         return np.unique(ijk.reshape(-1, 3), axis=0)
-    u = np.unique((ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2])
-    m = (1 << 21) - 1
-    return np.stack([u >> 42, (u >> 21) & m, u & m], axis=1)
+    return unpack_keys(np.unique(pack_keys(ijk)))
 
 
 def _make_mapper(config: MapperConfig) -> Any:

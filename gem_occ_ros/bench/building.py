@@ -77,9 +77,9 @@ def _storey_of(z: np.ndarray, floors_z: list[float]) -> np.ndarray:
 
 
 def _explored_area(free_keys: np.ndarray, voxel: float, floors_z: list[float]) -> float:
-    from gem_occ_ros.hierarchy.segmentation import decode_keys
+    from gem_occ_ros.core.spatial_hash import unpack_keys
 
-    ijk = decode_keys(free_keys)
+    ijk = unpack_keys(free_keys)
     st = _storey_of((ijk[:, 2] + 0.5) * voxel, floors_z)
     cols = np.unique(np.stack([ijk[:, 0], ijk[:, 1], st], axis=1), axis=0)
     return float(len(cols) * voxel * voxel)

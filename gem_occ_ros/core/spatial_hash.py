@@ -19,7 +19,9 @@ __all__ = [
     "insert_slot",
     "near_pair",
     "new_table",
+    "pack_keys",
     "unpack_key",
+    "unpack_keys",
 ]
 
 EMPTY_KEY = -1
@@ -51,6 +53,18 @@ def near_pair(f: float, r: float) -> tuple[int, int]:
 def unpack_key(key: int) -> tuple[int, int, int]:
     """Inverse of ``cell_key``."""
     return ((key >> 42) & _MASK21) - _OFF, ((key >> 21) & _MASK21) - _OFF, (key & _MASK21) - _OFF
+
+
+def pack_keys(ijk: np.ndarray) -> np.ndarray:
+    """``cell_key`` of every row of (M, 3) integer cell indices, vectorized: (M,) int64."""
+    c = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
+    return ((c[:, 0] + _OFF) & _MASK21) << 42 | ((c[:, 1] + _OFF) & _MASK21) << 21 | ((c[:, 2] + _OFF) & _MASK21)
+
+
+def unpack_keys(keys: np.ndarray) -> np.ndarray:
+    """``unpack_key`` of every key, vectorized: (M, 3) int64 cell indices."""
+    k = np.asarray(keys, dtype=np.int64)
+    return np.stack([((k >> 42) & _MASK21) - _OFF, ((k >> 21) & _MASK21) - _OFF, (k & _MASK21) - _OFF], axis=1)
 
 
 @nb.njit(cache=True, inline="always")

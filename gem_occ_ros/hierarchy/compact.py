@@ -17,6 +17,7 @@ import numpy as np
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.gaussian_math import precisions
 from gem_occ_ros.core.query import accumulate_box_sums
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
 from gem_occ_ros.hierarchy.rasterize import rasterize_free, splat_compact
@@ -281,9 +282,7 @@ class CompactFree:
 
     def ijk(self, min_count: int = 1) -> np.ndarray:
         """(M, 3) int64 indices of the voxels with at least ``min_count`` rays."""
-        k = self.keys[self.counts >= min_count]
-        off, m21 = 1 << 20, (1 << 21) - 1
-        return np.stack([((k >> 42) & m21) - off, ((k >> 21) & m21) - off, (k & m21) - off], axis=1)
+        return unpack_keys(self.keys[self.counts >= min_count])
 
     def rasterize(
         self, bbox_min: np.ndarray, shape: tuple[int, int, int], resolution: float, *, min_count: int, out: np.ndarray
@@ -307,8 +306,7 @@ class CompactFree:
         f = pts * (1.0 / self.voxel)  # as FreeSpaceCache does: same rounding on sub-cell boundaries
         ijk = np.floor(f).astype(np.int64)
         sub = np.minimum(((f - ijk) * 4.0).astype(np.int64), 3)
-        off, m21 = 1 << 20, (1 << 21) - 1
-        key = ((ijk[:, 0] + off) & m21) << 42 | ((ijk[:, 1] + off) & m21) << 21 | ((ijk[:, 2] + off) & m21)
+        key = pack_keys(ijk)
         pos = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
         hit = (self.keys[pos] == key) & (self.counts[pos] >= min_count)
         bit = sub[:, 0] * 16 + sub[:, 1] * 4 + sub[:, 2]

@@ -42,13 +42,14 @@ from gem_occ_ros.core.query import (
     query_box_with,
     query_points,
 )
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
 from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
 from gem_occ_ros.hierarchy.rasterize import rasterize_free
-from gem_occ_ros.hierarchy.segmentation import Segmentation, decode_keys, segment_rooms
+from gem_occ_ros.hierarchy.segmentation import Segmentation, segment_rooms
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import LocalEvidence, QueryResult
@@ -57,14 +58,6 @@ __all__ = ["HierarchicalMemory", "Scope"]
 
 Scope = str | int | None
 """Query scope: None or ``"building"`` (everything), ``"local"`` (the local cache), or a submap id."""
-
-_OFF = 1 << 20
-_MASK21 = (1 << 21) - 1
-
-
-def _encode(ijk: np.ndarray) -> np.ndarray:
-    ijk = np.asarray(ijk, dtype=np.int64)
-    return ((ijk[:, 0] + _OFF) & _MASK21) << 42 | ((ijk[:, 1] + _OFF) & _MASK21) << 21 | ((ijk[:, 2] + _OFF) & _MASK21)
 
 
 def _empty_result(n: int) -> QueryResult:
@@ -374,7 +367,7 @@ class HierarchicalMemory:
         fa = self.free.arrays()
         if len(fa["keys"]) == 0:
             return
-        own = self.owner((decode_keys(fa["keys"]) + 0.5) * self.free.voxel)
+        own = self.owner((unpack_keys(fa["keys"]) + 0.5) * self.free.voxel)
         ids = [int(i) for i in np.unique(own) if i in self.submaps and not self.submaps[int(i)].active]
         if not ids:
             return
@@ -392,7 +385,7 @@ class HierarchicalMemory:
             masks = np.zeros(len(u), np.int64)
             np.bitwise_or.at(masks, inv, cat["masks"])
             sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
-            ijk = decode_keys(u)
+            ijk = unpack_keys(u)
             i_lo, i_hi = _minmax(ijk)
             sm.lo = np.minimum(sm.lo, i_lo * self.free.voxel)
             sm.hi = np.maximum(sm.hi, (i_hi + 1) * self.free.voxel)
@@ -402,7 +395,7 @@ class HierarchicalMemory:
 
     def _reset_free_bounds(self, keys: np.ndarray) -> None:
         if len(keys):
-            lo, hi = _minmax(decode_keys(keys))
+            lo, hi = _minmax(unpack_keys(keys))
             self._free_lo = lo * self.free.voxel
             self._free_hi = (hi + 1) * self.free.voxel
         else:
@@ -429,7 +422,7 @@ class HierarchicalMemory:
             return np.zeros((0, 3), np.int32)
         ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
         # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
-        return decode_keys(np.unique(_encode(ijk))).astype(np.int32)
+        return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
 
     def _enforce_budget(self) -> None:
         budget = self.hcfg.memory_budget_mb * 1e6
@@ -480,7 +473,7 @@ class HierarchicalMemory:
         """The room segmentation of the current evidence (first half of :meth:`resegment`, changes nothing)."""
         mc = self.cfg.free_min_count
         fa = self.free.arrays()
-        frees = [decode_keys(fa["keys"][fa["counts"] >= mc])]
+        frees = [unpack_keys(fa["keys"][fa["counts"] >= mc])]
         frees += [s.free.ijk(mc) for s in self.submaps.values() if s.free is not None]
         free_ijk = np.concatenate(frees)
         walls = [self._wall_ijk(self.cache.mu, self.cache.logodds)]
@@ -508,7 +501,7 @@ class HierarchicalMemory:
         if seg is None:
             return
         ijk, labels = seg.open_voxels()
-        keys = _encode(ijk)
+        keys = pack_keys(ijk)
         label_to_id = self._match_ids(keys, labels, seg)
         seg.owner = seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner
         seg.open_labels = np.zeros((0, 0, 0), np.int16)  # not needed past this point
@@ -656,7 +649,7 @@ class HierarchicalMemory:
             _, p_hi = _minmax(mu + reach)
             dst.lo, dst.hi = np.minimum(dst.lo, p_lo), np.maximum(dst.hi, p_hi)
             walls = np.concatenate([dst.wall_ijk, self._wall_ijk(part["mu"], part["logodds"])])
-            dst.wall_ijk = decode_keys(np.unique(_encode(walls.astype(np.int64)))).astype(np.int32)
+            dst.wall_ijk = unpack_keys(np.unique(pack_keys(walls.astype(np.int64)))).astype(np.int32)
             return
         old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
         arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part

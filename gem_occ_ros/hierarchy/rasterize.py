@@ -23,14 +23,12 @@ import numpy as np
 
 from gem_occ_ros.core.gaussian_math import inv6
 from gem_occ_ros.core.query import reach_cells, splat_gaussian, splat_slabs
+from gem_occ_ros.core.spatial_hash import cell_key, unpack_key
 
 __all__ = ["HALF_TO_FLOAT32", "rasterize_free", "splat_compact"]
 
 HALF_TO_FLOAT32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np.float32)
 """float32 value of every float16 bit pattern (numba reads float16 arrays as uint16 through this table)."""
-
-_OFF = 1 << 20
-_MASK21 = (1 << 21) - 1
 
 
 @nb.njit(cache=True)
@@ -47,9 +45,7 @@ def _raster(keys, counts, masks, start, stop, min_count, vox, lo, res, nx, ny, n
         key = keys[v]
         if key < 0 or counts[v] < min_count or masks[v] == 0:
             continue
-        ix = ((key >> 42) & _MASK21) - _OFF
-        iy = ((key >> 21) & _MASK21) - _OFF
-        iz = (key & _MASK21) - _OFF
+        ix, iy, iz = unpack_key(key)
         if ix < vx0 or ix > vx1 or iy < vy0 or iy > vy1 or iz < vz0 or iz > vz1:
             continue
         m = masks[v]
@@ -121,7 +117,9 @@ def rasterize_free(
         # x is the key's most significant field: voxels of the x-range [a, b] are one run of sorted keys.
         a = int(np.floor((lo[0] + 0.5 * res) / voxel)) - 1
         b = int(np.floor((lo[0] + (nx - 0.5) * res) / voxel)) + 1
-        start, stop = (int(v) for v in np.searchsorted(keys, [(a + _OFF) << 42, (b + 1 + _OFF) << 42]))
+        # cell_key(x, -2^20, -2^20) is the smallest key of x-column x.
+        low = -(1 << 20)
+        start, stop = (int(v) for v in np.searchsorted(keys, [cell_key(a, low, low), cell_key(b + 1, low, low)]))
         if start >= stop:
             return
     _raster(keys, counts, masks, start, stop, int(min_count), float(voxel), lo, res, nx, ny, nz, out)

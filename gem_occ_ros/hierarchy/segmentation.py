@@ -26,16 +26,7 @@ import numba as nb
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["Opening", "SegmentInfo", "Segmentation", "decode_keys", "segment_rooms"]
-
-_OFF = 1 << 20
-_MASK21 = (1 << 21) - 1
-
-
-def decode_keys(keys: np.ndarray) -> np.ndarray:
-    """(M, 3) int64 cell indices of packed ``spatial_hash.cell_key`` keys (vectorized ``unpack_key``)."""
-    k = np.asarray(keys, dtype=np.int64)
-    return np.stack([((k >> 42) & _MASK21) - _OFF, ((k >> 21) & _MASK21) - _OFF, (k & _MASK21) - _OFF], axis=1)
+__all__ = ["Opening", "SegmentInfo", "Segmentation", "segment_rooms"]
 
 
 @dataclass

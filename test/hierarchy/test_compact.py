@@ -6,6 +6,7 @@ import numpy as np
 
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.query import box_centres
+from gem_occ_ros.core.spatial_hash import pack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.rasterize import rasterize_free
@@ -52,8 +53,7 @@ def _free_cache(seed: int = 1) -> FreeSpaceCache:
     rng = np.random.default_rng(seed)
     n = 3000
     ijk = np.unique(rng.integers([-5, -5, 0], [25, 25, 12], (n, 3)), axis=0)
-    off, m = 1 << 20, (1 << 21) - 1
-    keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
+    keys = pack_keys(ijk)
     arrays = {
         "keys": keys,
         "counts": rng.integers(1, 4, len(keys)),

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
+from gem_occ_ros.core.spatial_hash import pack_keys
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 from gem_occ_ros.labels import STATE_OCCUPIED, STATE_UNKNOWN
@@ -176,8 +177,7 @@ def test_a_camera_jump_across_a_corridor_counts_on_the_submaps_it_crosses():
     for sid, x0 in ((1, 0.0), (2, 2.0), (3, 4.0)):
         mem.submaps[sid] = Submap(sid, np.array([x0, 0.0, 0.0]), np.array([x0 + 2.0, 2.0, 2.0]))
     ijk = np.argwhere(np.ones((60, 20, 20), bool))
-    off, m = 1 << 20, (1 << 21) - 1
-    keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
+    keys = pack_keys(ijk)
     mem.free = FreeSpaceCache.from_arrays(
         {"keys": keys, "counts": np.full(len(keys), 5), "masks": np.full(len(keys), -1)}, voxel=0.1
     )

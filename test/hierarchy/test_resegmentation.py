@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.spatial_hash import pack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 from hierarchy.conftest import small_config
@@ -12,8 +13,7 @@ from hierarchy.synthetic import VOXEL, rooms_in_a_row
 
 
 def _keys(ijk: np.ndarray) -> np.ndarray:
-    off, m = 1 << 20, (1 << 21) - 1
-    return ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
+    return pack_keys(ijk)
 
 
 def _world(mem: HierarchicalMemory, free_ijk: np.ndarray, wall_ijk: np.ndarray) -> None:

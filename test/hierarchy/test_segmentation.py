@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gem_occ_ros.hierarchy.segmentation import decode_keys, segment_rooms
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+from gem_occ_ros.hierarchy.segmentation import segment_rooms
 from hierarchy.synthetic import VOXEL, rooms_in_a_row
 
 
@@ -64,4 +65,4 @@ def test_no_free_space_gives_none_and_keys_decode():
     ijk = np.array([[0, 0, 0], [-5, 7, 1_000], [1 << 19, -(1 << 19), 3]])
     off, m = 1 << 20, (1 << 21) - 1
     keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
-    assert np.array_equal(decode_keys(keys), ijk)
+    assert np.array_equal(unpack_keys(keys), ijk) and np.array_equal(pack_keys(ijk), keys)
