@@ -36,6 +36,7 @@ __all__ = [
     "accumulate_point_sums",
     "box_centres",
     "box_sums",
+    "check_points",
     "finish_box_sums",
     "finish_point_sums",
     "point_sums",
@@ -124,7 +125,8 @@ def _states(p_occ: np.ndarray, label: np.ndarray, free: np.ndarray, tau_occ: flo
     return state, np.where(occ, label, 0).astype(np.uint8)
 
 
-def _check_points(points: np.ndarray) -> np.ndarray:
+def check_points(points: np.ndarray) -> np.ndarray:
+    """``points`` as a contiguous (N, 3) float64 array (one 3-vector too); InputError naming what is wrong."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim == 1 and pts.shape[0] == 3:
         pts = pts[None]
@@ -137,7 +139,7 @@ def _check_points(points: np.ndarray) -> np.ndarray:
 
 def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.ndarray, cfg: CoreConfig) -> QueryResult:
     """Occupancy, label and probabilities at (N, 3) points (map frame, metres)."""
-    pts = _check_points(points)
+    pts = check_points(points)
     n = pts.shape[0]
     sums = point_sums(n, store.prob.shape[1])
     accumulate_point_sums(store, pts, np.arange(n), cfg, sums)

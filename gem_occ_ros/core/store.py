@@ -25,6 +25,7 @@ from collections.abc import Mapping
 import numba as nb
 import numpy as np
 
+from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.gaussian_math import precisions_at
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
 from gem_occ_ros.labels import NUM_CLASSES
@@ -349,16 +350,11 @@ class GaussianStore:
         """(min, max) corners of the centres, widened by ``sigmas`` standard deviations; None when empty."""
         if self.n == 0:
             return None
-        # Per column: numpy's axis-0 reduction of an (N, 3) array is ~15x slower than three 1-D ones.
-        lo, hi = np.empty(3), np.empty(3)
-        for d, c in enumerate((0, 3, 5)):
-            x = self.mu[:, d].astype(np.float64)
-            if sigmas:
-                ext = sigmas * np.sqrt(np.maximum(self.cov[:, c].astype(np.float64), 0.0))
-                lo[d], hi[d] = (x - ext).min(), (x + ext).max()
-            else:
-                lo[d], hi[d] = x.min(), x.max()
-        return lo, hi
+        if not sigmas:
+            return column_minmax(self.mu)
+        mu = self.mu.astype(np.float64)
+        ext = sigmas * np.sqrt(np.maximum(self.cov[:, [0, 3, 5]].astype(np.float64), 0.0))
+        return column_minmax(mu - ext)[0], column_minmax(mu + ext)[1]
 
     def bytes_per_gaussian(self) -> int:
         """Payload plus hash-link bytes of one Gaussian (derived precision cache: ``cache_bytes_per_gaussian``)."""

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.maintenance import maintain
@@ -37,6 +38,7 @@ from gem_occ_ros.core.query import (
     accumulate_box_sums,
     accumulate_point_sums,
     box_shape,
+    check_points,
     finish_point_sums,
     point_sums,
     query_box_with,
@@ -183,7 +185,7 @@ class HierarchicalMemory:
         for ev, b in zip(evidences, obs.batches):
             # Bounds of what the active free cache may hold (rays end at the hits).
             cam = np.asarray(ev.T_world_cam, float)[:3, 3]
-            lo, hi = _minmax(b.mu) if len(b) else (cam, cam)
+            lo, hi = column_minmax(b.mu) if len(b) else (cam, cam)
             self._free_lo = np.minimum(self._free_lo, np.minimum(lo, cam) - self.free.voxel)
             self._free_hi = np.maximum(self._free_hi, np.maximum(hi, cam) + self.free.voxel)
         ms["cache"] += _lap(t)
@@ -386,7 +388,7 @@ class HierarchicalMemory:
             np.bitwise_or.at(masks, inv, cat["masks"])
             sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
             ijk = unpack_keys(u)
-            i_lo, i_hi = _minmax(ijk)
+            i_lo, i_hi = column_minmax(ijk)
             sm.lo = np.minimum(sm.lo, i_lo * self.free.voxel)
             sm.hi = np.maximum(sm.hi, (i_hi + 1) * self.free.voxel)
         keep = ~out
@@ -395,7 +397,7 @@ class HierarchicalMemory:
 
     def _reset_free_bounds(self, keys: np.ndarray) -> None:
         if len(keys):
-            lo, hi = _minmax(unpack_keys(keys))
+            lo, hi = column_minmax(unpack_keys(keys))
             self._free_lo = lo * self.free.voxel
             self._free_hi = (hi + 1) * self.free.voxel
         else:
@@ -483,7 +485,7 @@ class HierarchicalMemory:
         f = max(1, round(self.hcfg.segment_voxel / voxel))
         if len(free_ijk):
             ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
-            e_lo, e_hi = _minmax(ext)
+            e_lo, e_hi = column_minmax(ext)
             cells = float(np.prod(e_hi - e_lo + 3)) / f**3
             if cells > self.hcfg.max_grid_voxels:
                 # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
@@ -645,8 +647,8 @@ class HierarchicalMemory:
             dst.num_gaussians = dst.gaussians.n
             mu = np.asarray(part["mu"], np.float64)
             reach = self.cfg.query_cutoff * np.sqrt(np.maximum(np.asarray(part["cov"], np.float64)[:, [0, 3, 5]], 0.0))
-            p_lo, _ = _minmax(mu - reach)
-            _, p_hi = _minmax(mu + reach)
+            p_lo, _ = column_minmax(mu - reach)
+            _, p_hi = column_minmax(mu + reach)
             dst.lo, dst.hi = np.minimum(dst.lo, p_lo), np.maximum(dst.hi, p_hi)
             walls = np.concatenate([dst.wall_ijk, self._wall_ijk(part["mu"], part["logodds"])])
             dst.wall_ijk = unpack_keys(np.unique(pack_keys(walls.astype(np.int64)))).astype(np.int32)
@@ -769,13 +771,7 @@ class HierarchicalMemory:
     def query(self, points: np.ndarray, *, scope: Scope = None) -> QueryResult:
         """State, label, P_occ and label probability at (N, 3) points; visits only submaps near them."""
         self._check_scope(scope)
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim == 1 and pts.shape[0] == 3:
-            pts = pts[None]
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise InputError(f"points: expected (N, 3), got shape {pts.shape}")
-        if not np.all(np.isfinite(pts)):
-            raise InputError("points: contain NaN or inf")
+        pts = check_points(points)
         if len(pts) == 0:
             return query_points(self.cache, self.free, pts, self.cfg)
         if scope in (None, "building"):
@@ -785,7 +781,7 @@ class HierarchicalMemory:
                 return query_points(self.cache, self.free, pts, self.cfg)
         if scope in (None, "building"):
             return self._with_free(self._query_accumulated(pts, near), pts, scope)
-        store = self._stores_for(*_minmax(pts), scope)
+        store = self._stores_for(*column_minmax(pts), scope)
         return self._with_free(query_points(store, None, pts, self.cfg), pts, scope)
 
     def _query_accumulated(self, pts: np.ndarray, near: list[Submap]) -> QueryResult:
@@ -817,7 +813,7 @@ class HierarchicalMemory:
 
     def _with_free(self, r: QueryResult, pts: np.ndarray, scope: Scope) -> QueryResult:
         """Set FREE where the free space of the scope (active cache and inactive submaps near) says so."""
-        lo, hi = _minmax(pts)
+        lo, hi = column_minmax(pts)
         free = np.zeros(len(pts), dtype=bool)
         mc = self.cfg.free_min_count
         if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
@@ -837,7 +833,7 @@ class HierarchicalMemory:
 
     def _any_inside(self, pts: np.ndarray, sm: Submap) -> bool:
         m = self.hcfg.query_margin
-        if not sm.touches(*_minmax(pts), margin=m):
+        if not sm.touches(*column_minmax(pts), margin=m):
             return False
         return bool(np.any(np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)))
 
@@ -947,7 +943,7 @@ class HierarchicalMemory:
         if scope in (None, "building", "local") or self._in_cache(int(scope)):  # type: ignore[arg-type]
             lo, hi = self._free_lo.copy(), self._free_hi.copy()
             if self.cache.n:
-                c_lo, c_hi = _minmax(self.cache.mu)
+                c_lo, c_hi = column_minmax(self.cache.mu)
                 lo, hi = np.minimum(lo, c_lo), np.maximum(hi, c_hi)
             if np.all(hi >= lo):
                 if isinstance(scope, int) and not isinstance(scope, bool):
@@ -1105,14 +1101,6 @@ _TILE = 128
 
 def _meets(a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray) -> bool:
     return bool(np.all(a_lo <= b_hi) and np.all(a_hi >= b_lo))
-
-
-def _minmax(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-column (min, max) of (N, 3) ``p`` as float64; per column is ~15x faster than ``min(axis=0)``."""
-    return (
-        np.array([p[:, 0].min(), p[:, 1].min(), p[:, 2].min()], dtype=np.float64),
-        np.array([p[:, 0].max(), p[:, 1].max(), p[:, 2].max()], dtype=np.float64),
-    )
 
 
 def _lap(t0: float) -> float:

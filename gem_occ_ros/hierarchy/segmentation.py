@@ -26,6 +26,8 @@ import numba as nb
 import numpy as np
 from scipy import ndimage
 
+from gem_occ_ros.core.arrays import column_minmax
+
 __all__ = ["Opening", "SegmentInfo", "Segmentation", "segment_rooms"]
 
 
@@ -199,9 +201,7 @@ def segment_rooms(
         return None
     allv = np.concatenate([free_ijk, wall_ijk])
     # One voxel of margin so the walk and the shifts never wrap.
-    # Per column: numpy's axis-0 reduction of an (N, 3) array is ~15x slower than three 1-D ones.
-    a_lo = np.array([allv[:, d].min() for d in range(3)])
-    a_hi = np.array([allv[:, d].max() for d in range(3)])
+    a_lo, a_hi = column_minmax(allv, dtype=np.int64)
     origin = a_lo - 1
     shape = tuple(int(v) for v in a_hi - origin + 2)
     free = np.zeros(shape, dtype=bool)
