@@ -185,6 +185,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from gem_occ_ros.bag.sequence import open_sequence, sequence_steps
     from gem_occ_ros.config import MapperConfig
     from gem_occ_ros.core.mapper import load_map
+    from gem_occ_ros.data.metrics import json_safe
     from gem_occ_ros.data.sim import PANO_FACES, simulate
     from gem_occ_ros.viz.map_picture import render_map_picture
 
@@ -355,7 +356,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     )
     if pano:
         summary.update(_pano_diagnostics(diag, cameras))
-    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     _print_table(summary)
     print(f"[demo] files under {out}:")
     for name in ("summary.json", "map.png", "maps/demo.gemocc", "bag", "sequence", "node.log"):
@@ -435,16 +436,6 @@ def _pano_diagnostics(diag: dict[str, str], cameras: list[str]) -> dict[str, Any
         "integrate_ms_mean": num("integrate_ms_mean"),
         "integrate_ms_max": num("integrate_ms_max"),
     }
-
-
-def _json_safe(v: Any) -> Any:
-    if isinstance(v, float) and not np.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_json_safe(x) for x in v]
-    return v
 
 
 def _latency(s: dict[str, Any], f: Any) -> str:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import re
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ from gem_occ_ros.bag.reader import BagReader
 from gem_occ_ros.bag.replay import Replayer, ReplayReport, format_report
 from gem_occ_ros.bag.sequence import camera_names, is_bag, open_sequence, scene_gt, sequence_steps
 from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.data.metrics import json_safe
 from gem_occ_ros.errors import DataError
 
 __all__ = ["add_arguments", "main", "run_replay"]
@@ -139,18 +139,8 @@ def run_replay(
     if gt is not None:
         with replayer.pipeline.locked_mapper() as m:
             report.metrics = map_metrics(m, gt, sequence=gt_seq)
-    (out / "summary.json").write_text(json.dumps(_json_safe(report.to_dict()), indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps(json_safe(report.to_dict()), indent=2) + "\n")
     return report
-
-
-def _json_safe(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_json_safe(x) for x in v]
-    return v
 
 
 def main(args: argparse.Namespace) -> int:

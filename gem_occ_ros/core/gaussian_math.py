@@ -51,36 +51,35 @@ def quad6(p, dx, dy, dz):
     return p[0] * dx * dx + p[3] * dy * dy + p[5] * dz * dz + 2.0 * (p[1] * dx * dy + p[2] * dx * dz + p[4] * dy * dz)
 
 
+@nb.njit(cache=True, inline="always")
+def _invert_row(cov, i, out):
+    r = inv6(
+        np.float64(cov[i, 0]), np.float64(cov[i, 1]), np.float64(cov[i, 2]),
+        np.float64(cov[i, 3]), np.float64(cov[i, 4]), np.float64(cov[i, 5]),
+    )  # fmt: skip
+    for k in range(6):
+        out[i, k] = r[k]
+
+
 @nb.njit(cache=True, parallel=True)
 def precisions(cov: np.ndarray) -> np.ndarray:
     """(N, 6) float64 inverse covariances of (N, 6) covariances."""
     n = cov.shape[0]
     out = np.empty((n, 6))
     for i in nb.prange(n):
-        r = inv6(
-            np.float64(cov[i, 0]), np.float64(cov[i, 1]), np.float64(cov[i, 2]),
-            np.float64(cov[i, 3]), np.float64(cov[i, 4]), np.float64(cov[i, 5]),
-        )  # fmt: skip
-        for k in range(6):
-            out[i, k] = r[k]
+        _invert_row(cov, i, out)
     return out
 
 
 @nb.njit(cache=True)
 def precisions_at(cov: np.ndarray, out: np.ndarray, idx: np.ndarray) -> None:
-    """out[i] = inverse of cov[i] for i in ``idx`` (same arithmetic as ``precisions``, so bit-identical).
+    """out[i] = inverse of cov[i] for i in ``idx`` (the arithmetic of ``precisions``, so bit-identical).
 
     Sequential: it runs on the rows one frame touched (a few 10k), where a parallel launch costs more than
     it saves on a loaded 2-core machine.
     """
     for t in range(idx.shape[0]):
-        i = idx[t]
-        r = inv6(
-            np.float64(cov[i, 0]), np.float64(cov[i, 1]), np.float64(cov[i, 2]),
-            np.float64(cov[i, 3]), np.float64(cov[i, 4]), np.float64(cov[i, 5]),
-        )  # fmt: skip
-        for k in range(6):
-            out[i, k] = r[k]
+        _invert_row(cov, idx[t], out)
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:

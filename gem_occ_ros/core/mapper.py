@@ -30,7 +30,7 @@ from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import ConfigError, InputError, MapFormatError
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, QueryResult
 
-__all__ = ["IntegrateStats", "Mapper", "load_map"]
+__all__ = ["IntegrateStats", "Mapper", "load_map", "read_map"]
 
 _HASH = ("cell_of", "next", "keys", "heads")
 
@@ -202,13 +202,19 @@ class Mapper:
             write_map_file(path, header, arrays)
 
 
-def load_map(path: str | Path, *, predictor: Any = None) -> Mapper:
-    """A Mapper holding the map saved at ``path``; MapFormatError when the file is not a valid map."""
+def read_map(path: str | Path) -> tuple[MapperConfig, dict[str, Any], dict[str, np.ndarray]]:
+    """(stored configuration, header, arrays) of a map file; MapFormatError when it is not a valid map."""
     head, arrays = read_map_file(path)
     try:
         cfg = MapperConfig.from_dict(head["config"])
     except (ConfigError, KeyError, TypeError) as exc:
         raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
+    return cfg, head, arrays
+
+
+def load_map(path: str | Path, *, predictor: Any = None) -> Mapper:
+    """A Mapper holding the map saved at ``path``; MapFormatError when the file is not a valid map."""
+    cfg, head, arrays = read_map(path)
     if "hierarchy" in head and cfg.hierarchy.enabled:
         from gem_occ_ros.hierarchy.mapper import hierarchical_mapper_from_file
 

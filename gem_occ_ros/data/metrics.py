@@ -8,7 +8,9 @@ paper evaluates a map only where the sequence has seen.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,6 +23,7 @@ __all__ = [
     "OccupancyMetrics",
     "evaluate_map",
     "evaluate_query",
+    "json_safe",
     "observed_mask",
     "occupancy_metrics",
     "sequence_observed_mask",
@@ -236,3 +239,14 @@ def evaluate_map(mapper, gt, *, known: np.ndarray | None = None, max_cells: int 
         }
     )
     return out
+
+
+def json_safe(v: Any) -> Any:
+    """``v`` with every non-finite float (a class absent from a scene has no IoU) as None, for strict JSON."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [json_safe(x) for x in v]
+    return v

@@ -16,11 +16,11 @@ import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.mapper import Mapper
-from gem_occ_ros.core.persistence import read_map_file, write_map_file
+from gem_occ_ros.core.mapper import Mapper, read_map
+from gem_occ_ros.core.persistence import write_map_file
 from gem_occ_ros.core.steps import IntegrateStats
 from gem_occ_ros.core.store import FIELDS, GaussianStore
-from gem_occ_ros.errors import ConfigError, MapFormatError
+from gem_occ_ros.errors import MapFormatError
 from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory, Scope
 from gem_occ_ros.types import LocalEvidence, QueryResult
@@ -146,11 +146,7 @@ def _flat_arrays(h: HierarchicalMemory) -> dict[str, dict[str, np.ndarray]]:
 
 def load_hierarchical_map(path: str | Path, *, predictor: Any = None) -> HierarchicalMapper:
     """A HierarchicalMapper with the map saved at ``path`` (by ``HierarchicalMapper.save``)."""
-    head, arrays = read_map_file(path)
-    try:
-        cfg = MapperConfig.from_dict(head["config"])
-    except (ConfigError, KeyError, TypeError) as exc:
-        raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
+    cfg, head, arrays = read_map(path)
     return hierarchical_mapper_from_file(path, cfg, head, arrays, predictor=predictor)
 
 
