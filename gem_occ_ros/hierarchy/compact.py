@@ -101,12 +101,22 @@ class CompactGaussians:
             return {k: np.asarray(v, dtype=FIELDS[k][1]) for k, v in a.items()}
         return self._decode(a)
 
-    def decode_fields(self, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-        """Full-precision arrays of some fields only (e.g. what free-space evidence reads)."""
+    def decode_fields(self, names: tuple[str, ...], rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Full-precision arrays of some fields only (e.g. what free-space evidence reads), of all rows or
+        of ``rows``."""
         a = self._load()
+        pick = (lambda v: v) if rows is None else (lambda v: v[rows])
         if not self.float16:
-            return {k: np.asarray(a[k], dtype=FIELDS[k][1]) for k in names}
-        return self._decode({k: a[k] for k in names})
+            return {k: np.asarray(pick(a[k]), dtype=FIELDS[k][1]) for k in names}
+        return self._decode({k: pick(a[k]) for k in names})
+
+    def rows_in(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Indices of the Gaussians whose centre lies in [lo, hi] (compared in int16 steps: nothing decoded)."""
+        mu = self._load()["mu"]
+        if self.float16:
+            lo = np.floor((np.asarray(lo, float) - self.anchor) / MU_STEP)
+            hi = np.ceil((np.asarray(hi, float) - self.anchor) / MU_STEP)
+        return np.flatnonzero(_in_box(mu, lo, hi))
 
     def _decode(self, a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = {}
@@ -126,27 +136,21 @@ class CompactGaussians:
     def select(self, lo: np.ndarray, hi: np.ndarray, fields: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         """Full-precision arrays (``fields``, default all) of the Gaussians whose centre lies in [lo, hi];
         only those are decoded."""
-        a = self._load()
-        mu = a["mu"]
-        if self.float16:
-            # Compare in the int16 steps: no decoding of the Gaussians left out.
-            lo = np.floor((np.asarray(lo, float) - self.anchor) / MU_STEP)
-            hi = np.ceil((np.asarray(hi, float) - self.anchor) / MU_STEP)
-        inside = _in_box(mu, lo, hi)
-        keep = fields or tuple(FIELDS)
-        if not self.float16:
-            return {k: np.asarray(a[k][inside], dtype=FIELDS[k][1]) for k in keep}
-        return self._decode({k: a[k][inside] for k in keep})
+        return self.decode_fields(fields or tuple(FIELDS), self.rows_in(lo, hi))
 
-    def update_evidence(self, logodds: np.ndarray, free_count: np.ndarray) -> None:
-        """Replace log-odds and free-space counts (free-space evidence on an inactive submap), re-encoded."""
+    def update_evidence(self, logodds: np.ndarray, free_count: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Replace log-odds and free-space counts (free-space evidence on an inactive submap) of all rows or
+        of ``rows``, re-encoded."""
         a = self._load()
+        at = slice(None) if rows is None else rows
+        lo, fc = a["logodds"].copy(), a["free_count"].copy()
         if self.float16:
-            a["logodds"] = np.asarray(logodds).astype(np.float16)
-            a["free_count"] = np.minimum(free_count, 255).astype(np.uint8)
+            lo[at] = np.asarray(logodds).astype(np.float16)
+            fc[at] = np.minimum(free_count, 255).astype(np.uint8)
         else:
-            a["logodds"] = np.asarray(logodds, dtype=FIELDS["logodds"][1])
-            a["free_count"] = np.asarray(free_count, dtype=FIELDS["free_count"][1])
+            lo[at] = np.asarray(logodds, dtype=FIELDS["logodds"][1])
+            fc[at] = np.asarray(free_count, dtype=FIELDS["free_count"][1])
+        a["logodds"], a["free_count"] = lo, fc
         self._arrays = a
 
     def splat_box(

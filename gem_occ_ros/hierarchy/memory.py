@@ -270,18 +270,28 @@ class HierarchicalMemory:
         if cfg.dl_free <= 0:
             return 0
         changed = 0
+        # Only Gaussians between the cameras and what they hit can be carved: the frame's box (+ the spread of a
+        # pixel window) bounds the rows decoded.
+        pts = [np.asarray(ev.T_world_cam, float)[:3, 3][None] for ev in obs.evidences]
+        pts += [b.mu for b in obs.batches if len(b)]
+        f_lo, f_hi = column_minmax(np.concatenate(pts))
+        f_lo, f_hi = f_lo - _CARVE_MARGIN, f_hi + _CARVE_MARGIN
         for sid in sorted(ids):
             sm = self.submaps.get(sid)
             if sm is None or sm.gaussians is None or sm.gaussians.offloaded or sm.gaussians.n == 0:
                 continue
-            view = _BetaView(sm.gaussians)
+            if not sm.touches(f_lo, f_hi):
+                continue
+            view = _BetaView(sm.gaussians, sm.gaussians.rows_in(f_lo, f_hi))
+            if view.n == 0:
+                continue
             beta = np.zeros(view.n, dtype=np.float64)
             for ev, c in zip(obs.evidences, obs.cleaned):
                 free_space_beta(view, ev, cfg, beta=beta, cleaned=c)  # type: ignore[arg-type]
             if not np.any(beta >= cfg.free_min_beta):
                 continue
             changed += apply_free_beta(view, beta, cfg)  # type: ignore[arg-type]
-            sm.gaussians.update_evidence(view.logodds, view.free_count)
+            sm.gaussians.update_evidence(view.logodds, view.free_count, view.rows)
             # Decoded copies of the old arrays (point-query LRU) are stale now.
             for key in [k for k in self._lru if k[0] == sid]:
                 del self._lru[key]
@@ -1084,11 +1094,16 @@ class HierarchicalMemory:
 class _BetaView:
     """What ``core.freespace`` reads and updates of a store, decoded from an inactive submap's arrays."""
 
-    def __init__(self, g: CompactGaussians) -> None:
-        a = g.decode_fields(("mu", "cov", "logodds", "free_count"))
+    def __init__(self, g: CompactGaussians, rows: np.ndarray) -> None:
+        a = g.decode_fields(("mu", "cov", "logodds", "free_count"), rows)
         self.mu, self.cov = a["mu"], a["cov"]
         self.logodds, self.free_count = a["logodds"], a["free_count"]
-        self.n = g.n
+        self.rows = rows
+        self.n = len(rows)
+
+
+_CARVE_MARGIN = 0.5
+"""m around a frame's cameras and hits within which a glimpsed submap's Gaussians are tested for free space."""
 
 
 _LRU_GAUSSIANS = 400_000

@@ -229,3 +229,39 @@ def test_saved_hierarchy_header_is_strict_json(mapped_loop, tmp_path):
     assert {s: b.compacted_stamp for s, b in back.submaps.items()} == {
         s: b.compacted_stamp for s, b in mem.submaps.items()
     }
+
+
+def test_a_glimpse_carves_floaters_of_an_inactive_submap_in_place():
+    from gem_occ_ros.config import MapperConfig
+    from gem_occ_ros.core.steps import IntegrateStats, lift_observation
+    from gem_occ_ros.core.store import GaussianStore
+    from gem_occ_ros.hierarchy.compact import CompactGaussians
+    from gem_occ_ros.hierarchy.submap import Submap
+    from gem_occ_ros.labels import NUM_CLASSES
+    from gem_occ_ros.types import LocalEvidence
+
+    # Camera at the origin looking along +z at a wall 3 m away; the inactive submap holds a floater at 1.5 m
+    # (in front of the wall: seen through, carved), one at 3.5 m (behind it: unseen, kept) and one far off
+    # to the side (outside the frame: not even decoded).
+    mem = HierarchicalMemory(MapperConfig())
+    mu = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 3.5], [30.0, 0.0, 1.5]])
+    cov = np.tile([4e-4, 0, 0, 4e-4, 0, 4e-4], (3, 1))
+    store = GaussianStore.from_arrays(
+        {"mu": mu, "cov": cov, "logodds": np.full(3, 2.0), "prob": np.full((3, NUM_CLASSES), 1 / NUM_CLASSES)},
+        cell_size=0.1,
+    )
+    sm = Submap(7, mu.min(axis=0) - 0.1, mu.max(axis=0) + 0.1)
+    sm.gaussians = CompactGaussians.from_store(store, anchor=np.zeros(3), float16=True)
+    mem.submaps[7] = sm
+    h, w = 48, 64
+    K = np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]])
+    ev = LocalEvidence(
+        depth=np.full((h, w), 3.0, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
+        confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool), K=K, T_world_cam=np.eye(4),
+    )  # fmt: skip
+    obs = lift_observation([ev], mem.cfg, IntegrateStats())
+    assert mem._carve_inactive({7}, obs) == 1
+    after = dict(zip(map(tuple, sm.gaussians.to_arrays()["mu"].round(2)), sm.gaussians.to_arrays()["logodds"]))
+    assert after[(0.0, 0.0, 1.5)] < 2.0 - 1e-3
+    assert after[(0.0, 0.0, 3.5)] == pytest.approx(2.0, abs=1e-3)
+    assert after[(30.0, 0.0, 1.5)] == pytest.approx(2.0, abs=1e-3)
