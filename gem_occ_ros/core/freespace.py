@@ -25,6 +25,7 @@ import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import clean_depth
+from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.types import LocalEvidence
@@ -270,6 +271,17 @@ class FreeSpaceCache:
         if self.used == 0 or pts.shape[0] == 0:
             return np.zeros(pts.shape[0], dtype=bool)
         return _lookup(pts, self._keys, self._vals[:, 0], self._vals[:, 1], self.voxel, int(min_count))
+
+    def rasterize(
+        self, bbox_min: np.ndarray, shape: tuple[int, int, int], resolution: float, *, min_count: int, out: np.ndarray
+    ) -> None:
+        """OR the cells of a box grid whose centre ``is_free`` into the flat bool grid ``out``
+        (``core.free_raster.rasterize_free`` over the table)."""
+        if self.used:
+            rasterize_free(
+                self._keys, self._vals[:, 0], self._vals[:, 1], voxel=self.voxel, bbox_min=bbox_min, shape=shape,
+                resolution=resolution, min_count=min_count, out=out,
+            )  # fmt: skip
 
     # ------------------------------------------------------------------ partitioning and persistence
     def arrays(self) -> dict[str, np.ndarray]:

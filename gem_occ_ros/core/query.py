@@ -265,27 +265,42 @@ def accumulate_box_sums(
 def finish_box_sums(
     sums: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p_occ float32, label uint8, label_prob float32) of every cell of the box sums."""
-    return _finish_box(*sums)
+    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed), label_prob float32) of every
+    cell of the box sums."""
+    logp = sums[0]
+    # With tau_occ below every probability each cell keeps its label; the states are not used.
+    _, label, p_occ, lprob = _finish_box_states(*sums, np.zeros(len(logp), bool), np.float32(-1.0))
+    return p_occ, label, lprob
 
 
 @nb.njit(cache=True, parallel=True)
-def _finish_box(logp, wsum, sem):
+def _finish_box_states(logp, wsum, sem, free, tau_occ):
+    # The sums' probabilities, label and state in one pass (float32 p_occ against float32 tau_occ, as numpy
+    # compares them in _states).
     n = logp.shape[0]
     n_c = sem.shape[1]
-    p_occ = np.empty(n, dtype=np.float32)
+    state = np.empty(n, dtype=np.uint8)
     label = np.zeros(n, dtype=np.uint8)
+    p_occ = np.empty(n, dtype=np.float32)
     lprob = np.zeros(n, dtype=np.float32)
     for i in nb.prange(n):
-        p_occ[i] = -math.expm1(logp[i])
+        p = np.float32(-math.expm1(logp[i]))
+        p_occ[i] = p
         if wsum[i] > 0.0:
             best = 0
             for c in range(1, n_c):
                 if sem[i, c] > sem[i, best]:
                     best = c
-            label[i] = best + 1
             lprob[i] = sem[i, best] / (wsum[i] + _EPS)
-    return p_occ, label, lprob
+            if p > tau_occ:
+                label[i] = best + 1
+        if p > tau_occ:
+            state[i] = STATE_OCCUPIED
+        elif free[i]:
+            state[i] = STATE_FREE
+        else:
+            state[i] = STATE_UNKNOWN
+    return state, label, p_occ, lprob
 
 
 def box_centres(bbox_min: np.ndarray, shape: tuple[int, int, int], resolution: float) -> np.ndarray:
@@ -333,9 +348,10 @@ def query_box(
         accumulate_box_sums(store, lo, fshape, res, cfg, sums)
 
     def free_cells(lo: np.ndarray, fshape: tuple[int, int, int], res: float) -> np.ndarray:
-        if free is None or not len(free):
-            return np.zeros(int(np.prod(fshape)), bool)
-        return free.is_free(box_centres(lo, fshape, res), min_count=cfg.free_min_count)
+        out = np.zeros(int(np.prod(fshape)), bool)
+        if free is not None:
+            free.rasterize(lo, fshape, res, min_count=cfg.free_min_count, out=out)
+        return out
 
     n_classes = store.prob.shape[1]
     return shape, query_box_with(splat, free_cells, bbox_min, shape, float(resolution), cfg, n_classes=n_classes)
@@ -375,8 +391,8 @@ def query_box_with(
         return _query_box_supersampled(splat, free_cells, bmin, shape, float(resolution), sub, cfg, n_classes)
     sums = box_sums(shape, n_classes)
     splat(bmin, shape, float(resolution), sums)
-    p_occ, label, lprob = finish_box_sums(sums)
-    state, label = _states(p_occ, label, free_cells(bmin, shape, float(resolution)), cfg.tau_occ)
+    free = free_cells(bmin, shape, float(resolution))
+    state, label, p_occ, lprob = _finish_box_states(*sums, free, np.float32(cfg.tau_occ))
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
 

@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.gaussian_math import precisions
 from gem_occ_ros.core.query import accumulate_box_sums
 from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
-from gem_occ_ros.hierarchy.rasterize import rasterize_free, splat_compact
+from gem_occ_ros.hierarchy.rasterize import splat_compact
 
 __all__ = ["COV_SCALE", "MU_STEP", "CompactFree", "CompactGaussians"]
 

@@ -50,7 +50,6 @@ from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
 from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
-from gem_occ_ros.hierarchy.rasterize import rasterize_free
 from gem_occ_ros.hierarchy.segmentation import Segmentation, segment_rooms
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
@@ -894,11 +893,7 @@ class HierarchicalMemory:
                 out = np.zeros(int(np.prod(fshape)), dtype=bool)
                 mc = self.cfg.free_min_count
                 if active:
-                    keys, counts, masks = self.free.table()
-                    rasterize_free(
-                        keys, counts, masks, voxel=self.free.voxel, bbox_min=lo, shape=fshape, resolution=fres,
-                        min_count=mc, out=out,
-                    )  # fmt: skip
+                    self.free.rasterize(lo, fshape, fres, min_count=mc, out=out)
                 for f in frees:
                     f.rasterize(lo, fshape, fres, min_count=mc, out=out)
                 return out

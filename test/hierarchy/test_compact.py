@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.query import box_centres
 from gem_occ_ros.core.spatial_hash import pack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
-from gem_occ_ros.hierarchy.rasterize import rasterize_free
 from gem_occ_ros.labels import NUM_CLASSES
 
 
