@@ -40,6 +40,11 @@ __all__ = ["add_arguments", "main", "run_building"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="0", help="comma-separated building seeds")
     parser.add_argument("--floors", default="2", help="comma-separated storey counts (1, 2)")
+    parser.add_argument(
+        "--rooms-per-side",
+        default="",
+        help="comma-separated rooms per corridor side (2..12) for larger buildings; default: the seed's own",
+    )
     parser.add_argument("--frames", type=int, default=400, help="perspective frames per building")
     parser.add_argument("--size", default="160x120", help="perspective image WxH")
     parser.add_argument("--pano", action="store_true", help="also run a panoramic (6 sub-camera) sequence")
@@ -288,22 +293,22 @@ def main(args: argparse.Namespace) -> int:
     try:
         seeds = [int(s) for s in str(args.seeds).split(",") if s]
         floors = [int(f) for f in str(args.floors).split(",") if f]
+        sizes: list[int | None] = [int(r) for r in str(args.rooms_per_side).split(",") if r] or [None]
         w, h = (int(v) for v in str(args.size).lower().split("x"))
     except ValueError as exc:
-        raise InputError(f"bad --seeds / --floors / --size: {exc}") from exc
+        raise InputError(f"bad --seeds / --floors / --rooms-per-side / --size: {exc}") from exc
     rows = []
-    for seed in seeds:
-        for fl in floors:
-            scene = make_scene("building", seed, floors=fl)
-            runs = [(False, args.frames)] + ([(True, args.pano_frames)] if args.pano else [])
-            for pano, n in runs:
-                name = f"b{seed}-{fl}fl-{'pano' if pano else 'persp'}"
-                row = run_building(
-                    scene, seed, label=name, pano=pano, frames=n, size=(w, h), pano_size=args.pano_size,
-                    voxel=args.voxel, local_queries=args.local_queries, config=config,
-                )  # fmt: skip
-                rows.append(row)
-                print(f"{name}: done ({row['sim_s']} s simulation)", flush=True)
+    for seed, fl, rps in ((s, f, r) for s in seeds for f in floors for r in sizes):
+        scene = make_scene("building", seed, floors=fl, rooms_per_side=rps)
+        runs = [(False, args.frames)] + ([(True, args.pano_frames)] if args.pano else [])
+        for pano, n in runs:
+            name = f"b{seed}-{fl}fl{'' if rps is None else f'-{2 * rps}r'}-{'pano' if pano else 'persp'}"
+            row = run_building(
+                scene, seed, label=name, pano=pano, frames=n, size=(w, h), pano_size=args.pano_size,
+                voxel=args.voxel, local_queries=args.local_queries, config=config,
+            )  # fmt: skip
+            rows.append(row)
+            print(f"{name}: done ({row['sim_s']} s simulation)", flush=True)
     print(_table(rows))
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)

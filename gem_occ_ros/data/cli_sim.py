@@ -20,6 +20,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pano-size", type=int, default=256, help="cube-face image side (px)")
     parser.add_argument("--floors", type=int, choices=(1, 2), default=1, help="storeys of a building")
     parser.add_argument(
+        "--rooms-per-side",
+        type=int,
+        default=None,
+        help="rooms on each side of a building's corridor, 2..12 (default: 2 or 3, from the seed)",
+    )
+    parser.add_argument(
         "--noise",
         nargs="?",
         const="mild",
@@ -50,6 +56,7 @@ def main(args: argparse.Namespace) -> int:
         pano_size=args.pano_size,
         noise=args.noise,
         floors=args.floors,
+        rooms_per_side=args.rooms_per_side,
         targets=not args.no_targets,
         target_stride=args.target_stride,
         gt_voxel=args.gt_voxel,

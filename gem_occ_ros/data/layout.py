@@ -555,7 +555,11 @@ def _room_attempt(seed: int, attempt: int) -> Scene:
     return b.finish(1)
 
 
-def make_building(seed: int, *, floors: int = 1) -> Scene:
+MAX_ROOMS_PER_SIDE = 12
+"""Most rooms on one side of a building's corridor (``make_building(rooms_per_side=)``)."""
+
+
+def make_building(seed: int, *, floors: int = 1, rooms_per_side: int | None = None) -> Scene:
     """A building: rooms on both sides of a corridor, doors (some between neighbouring rooms), windows.
 
     Two storeys repeat the footprint and are connected by a U-shaped stairwell at the corridor's end.
@@ -563,13 +567,20 @@ def make_building(seed: int, *, floors: int = 1) -> Scene:
     Args:
         seed: Random seed.
         floors: 1 or 2.
+        rooms_per_side: Rooms on each side of the corridor (2..``MAX_ROOMS_PER_SIDE``); default: 2 or 3
+            per side, drawn from the seed (larger values make longer buildings, for scaling studies).
     """
     if floors not in (1, 2):
         raise ValueError("floors must be 1 or 2")
+    if rooms_per_side is not None and not 2 <= rooms_per_side <= MAX_ROOMS_PER_SIDE:
+        raise ValueError(f"rooms_per_side must be in 2..{MAX_ROOMS_PER_SIDE}, got {rooms_per_side}")
     rng = np.random.default_rng([seed, 2, floors])
     b = _Builder(rng, "building", seed)
     cw = float(rng.uniform(1.5, 1.9))
     n_n, n_s = int(rng.integers(2, 4)), int(rng.integers(2, 4))
+    if rooms_per_side is not None:
+        # Drawn first anyway, so that the default buildings of a seed stay what they were.
+        n_n = n_s = int(rooms_per_side)
     widths_n = list(rng.uniform(3.0, 4.6, n_n))
     widths_s = list(rng.uniform(3.0, 4.6, n_s))
     dn, ds = float(rng.uniform(3.3, 4.6)), float(rng.uniform(3.3, 4.6))

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gem_occ_ros.data.layout import make_building, make_room_scene
+from gem_occ_ros.data.layout import MAX_ROOMS_PER_SIDE, make_building, make_room_scene
 from gem_occ_ros.data.noise import NoiseConfig, apply_depth_noise, apply_label_noise, apply_pose_noise
 from gem_occ_ros.data.render import Renderer, cube_face_rotations, scannet_intrinsics
 from gem_occ_ros.data.scene import Scene
@@ -44,14 +44,17 @@ __all__ = [
 PANO_FACES = ("front", "right", "back", "left", "up", "down")
 
 
-def make_scene(scene: str, seed: int, *, floors: int = 1) -> Scene:
-    """The procedural scene ``room`` or ``building`` (``floors`` 1 or 2) for a seed."""
+def make_scene(scene: str, seed: int, *, floors: int = 1, rooms_per_side: int | None = None) -> Scene:
+    """The procedural scene ``room`` or ``building`` (``floors`` 1 or 2, ``rooms_per_side`` 2..12 or the
+    seed's own) for a seed."""
     if scene == "room":
         return make_room_scene(seed)
     if scene == "building":
         if floors not in (1, 2):
             raise InputError(f"floors must be 1 or 2, got {floors}")
-        return make_building(seed, floors=floors)
+        if rooms_per_side is not None and not 2 <= rooms_per_side <= MAX_ROOMS_PER_SIDE:
+            raise InputError(f"rooms per side must be in 2..{MAX_ROOMS_PER_SIDE}, got {rooms_per_side}")
+        return make_building(seed, floors=floors, rooms_per_side=rooms_per_side)
     raise InputError(f"scene must be 'room' or 'building', got {scene!r}")
 
 
@@ -250,6 +253,7 @@ def simulate(
     pano_size: int = 256,
     noise: str = "none",
     floors: int = 1,
+    rooms_per_side: int | None = None,
     targets: bool = True,
     target_stride: int | None = None,
     gt_voxel: float = 0.05,
@@ -270,6 +274,7 @@ def simulate(
         pano_size: Cube-face side in pixels.
         noise: ``none``, ``mild`` or ``strong``.
         floors: Storeys of a building (1 or 2).
+        rooms_per_side: Rooms on each side of a building's corridor (2..12; default: the seed's 2 or 3).
         targets: Write per-viewpoint targets.
         target_stride: Target every n-th viewpoint (default 10 perspective, 1 panoramic).
         gt_voxel: Voxel size of the stored scene-level GT (exact GT at any size comes from ``scene.json``).
@@ -281,7 +286,7 @@ def simulate(
         The sequence folder; timings are in ``meta.json`` under ``sim_stats``.
     """
     t_start = time.perf_counter()
-    sc = make_scene(scene, seed, floors=floors)
+    sc = make_scene(scene, seed, floors=floors, rooms_per_side=rooms_per_side)
     n = frames if frames is not None else (40 if pano else 300)
     if n < 1:
         raise InputError(f"frames must be at least 1, got {n}")
@@ -290,12 +295,14 @@ def simulate(
     stride = target_stride if target_stride is not None else (1 if pano else 10)
     spec = PANO_TARGET if pano else PERSPECTIVE_TARGET
     root = Path(out) if out is not None else Path("out/sim") / f"{scene}_{seed}"
-    sid = f"sim_{scene}{'' if floors == 1 else floors}_{seed}"
+    size = "" if rooms_per_side is None else f"r{rooms_per_side}"
+    sid = f"sim_{scene}{'' if floors == 1 else floors}{size}_{seed}"
     extra = {
         "sim": {
             "scene": scene,
             "seed": seed,
             "floors": floors,
+            "rooms_per_side": rooms_per_side,
             "frames": n,
             "width": width,
             "height": height,

@@ -386,15 +386,16 @@ class HierarchicalMemory:
         for o in ids:
             sm = self.submaps[o]
             sel = own == o
-            parts = [{k: v[sel] for k, v in fa.items()}]
+            u, counts, masks = fa["keys"][sel], fa["counts"][sel], fa["masks"][sel]
             if sm.free is not None:
-                parts.append(sm.free.to_arrays())
-            cat = {k: np.concatenate([p[k] for p in parts]) for k in ("keys", "counts", "masks")}
-            # Duplicate keys (voxels seen while active and before) merge as FreeSpaceCache.extend does.
-            u, inv = np.unique(cat["keys"], return_inverse=True)
-            counts = np.bincount(inv, weights=cat["counts"], minlength=len(u)).astype(np.int64)
-            masks = np.zeros(len(u), np.int64)
-            np.bitwise_or.at(masks, inv, cat["masks"])
+                # Voxels seen while active and before (table keys are unique, the union is not): duplicates
+                # merge as FreeSpaceCache.extend does.
+                old = sm.free.to_arrays()
+                u, inv = np.unique(np.concatenate([u, old["keys"]]), return_inverse=True)
+                counts = np.bincount(inv, weights=np.concatenate([counts, old["counts"]]), minlength=len(u))
+                merged = np.zeros(len(u), np.int64)
+                np.bitwise_or.at(merged, inv, np.concatenate([masks, old["masks"]]))
+                counts, masks = counts.astype(np.int64), merged
             sm.free = CompactFree(u, counts, masks, voxel=self.free.voxel)
             ijk = unpack_keys(u)
             i_lo, i_hi = column_minmax(ijk)

@@ -213,12 +213,7 @@ def segment_rooms(
         wall[w[:, 0], w[:, 1], w[:, 2]] = True
     open_ = free & ~wall
 
-    # Horizontal distance to wall evidence: a huge z sampling keeps the nearest wall in the voxel's own slice.
-    if wall.any():
-        dist = ndimage.distance_transform_edt(~wall, sampling=(1.0, 1.0, 1e4)) * voxel
-    else:
-        dist = np.full(shape, np.inf)
-    core = open_ & (dist > 0.5 * door_width)
+    core = open_ & (_horizontal_wall_distance(wall) * voxel > 0.5 * door_width)
     lab, n_lab = ndimage.label(core, structure=ndimage.generate_binary_structure(3, 1))
     lab = lab.astype(np.int32)
     if n_lab:
@@ -243,19 +238,28 @@ def segment_rooms(
     _bfs(owner, np.ones(shape, dtype=bool))
 
     seg = Segmentation(origin=origin, voxel=float(voxel), owner=owner, open_labels=open_labels)
-    ijk = np.argwhere(open_labels > 0)
-    ls = open_labels[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
     areas = _footprint_areas(open_labels, n_lab, voxel)
-    counts = np.bincount(ls, minlength=n_lab + 1)
-    for label in range(1, n_lab + 1):
-        sel = ijk[ls == label]
-        if len(sel) == 0:
+    counts = np.bincount(open_labels.ravel(), minlength=n_lab + 1)
+    for label, box in enumerate(ndimage.find_objects(open_labels, max_label=n_lab), start=1):
+        if box is None:
             continue
-        lo = (sel.min(axis=0) + origin) * voxel
-        hi = (sel.max(axis=0) + origin + 1) * voxel
+        lo = (np.array([b.start for b in box]) + origin) * voxel
+        hi = (np.array([b.stop for b in box]) + origin) * voxel
         seg.segments[label] = SegmentInfo(label, int(counts[label]), float(areas[label]), float(lo[2]), lo, hi)
     seg.openings = _openings(open_labels, origin, voxel, min_opening_voxels)
     return seg
+
+
+def _horizontal_wall_distance(wall: np.ndarray) -> np.ndarray:
+    """Distance (voxels) of every voxel to the nearest wall voxel of its own z-slice (inf in a slice without).
+
+    Walls, door frames and tall furniture bound free space sideways; slice by slice is half the work of a 3-D
+    transform with a huge z sampling, with the same distances.
+    """
+    dist = np.full(wall.shape, np.inf)
+    for k in np.flatnonzero(wall.any(axis=(0, 1))):
+        dist[:, :, k] = ndimage.distance_transform_edt(~wall[:, :, k])
+    return dist
 
 
 def _openings(open_labels: np.ndarray, origin: np.ndarray, voxel: float, min_voxels: int) -> list[Opening]:

@@ -12,6 +12,7 @@ from gem_occ_ros.data.noise import NoiseConfig, apply_depth_noise, apply_pose_no
 from gem_occ_ros.data.sequence import HIOccSequence
 from gem_occ_ros.data.sim import iter_frames, make_scene, random_views
 from gem_occ_ros.data.trajectory import trajectory
+from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import NUM_CLASSES
 from gem_occ_ros.types import ObservationGroup
 
@@ -88,6 +89,27 @@ def test_building_rooms_doors_and_two_storey_tour():
     first = rid[0]
     left = np.flatnonzero(rid != first)
     assert len(left) and np.any(rid[left[0] :] == first)
+
+
+def test_larger_buildings_have_the_rooms_asked_for_and_keep_the_default_one():
+    default = make_building(4, floors=2)
+    # The seed's own building is what it was before the option existed (its sequences stay reproducible).
+    assert (len(default.rooms), len(default.boxes)) == (11, 443)
+    assert np.allclose(default.rooms[-1].hi, [8.4894, -0.12, 5.5796], atol=1e-4)
+    big = make_scene("building", 4, floors=2, rooms_per_side=6)
+    rooms = [r for r in big.rooms if r.kind == "room"]
+    assert len(rooms) == 2 * 2 * 6  # two storeys, both sides of the corridor
+    # Every room has its door to the corridor: the room graph stays connected.
+    ids = [r.id for r in big.rooms]
+    pairs = big.adjacency()
+    m = csr_matrix((np.ones(len(pairs)), ([a for a, _ in pairs], [b for _, b in pairs])), shape=(max(ids) + 1,) * 2)
+    _ncomp, lab = csgraph.connected_components(m, directed=False)
+    assert len(set(lab[ids])) == 1
+    lo, hi = big.bounds(margin=0.0)
+    d_lo, d_hi = default.bounds(margin=0.0)
+    assert hi[0] - lo[0] > 1.8 * (d_hi[0] - d_lo[0])
+    with pytest.raises(InputError, match="rooms per side"):
+        make_scene("building", 4, rooms_per_side=13)
 
 
 def test_pano_group_has_six_consistent_subcameras(pano_seq):
