@@ -426,16 +426,42 @@ def _query_box_supersampled(
         n = (i1 - i0, ny, nz)
         fshape = (n[0] * sub, n[1] * sub, n[2] * sub)
         r = query_box_with(splat, free_cells, lo, fshape, fine, cfg, n_classes=n_classes)
-        blocks = [
-            a.reshape(n[0], sub, n[1], sub, n[2], sub).transpose(0, 2, 4, 1, 3, 5).reshape(*n, sub**3)
-            for a in (r.state, r.label, r.p_occ, r.label_prob)
-        ]
-        st, lab, p, lp = blocks
-        best = np.argmax(p, axis=-1)[..., None]
-        occupied = (st == STATE_OCCUPIED).any(axis=-1)
-        mostly_free = (st == STATE_FREE).sum(axis=-1) * 2 >= sub**3
-        out_p[i0:i1] = np.take_along_axis(p, best, axis=-1)[..., 0]
-        out_lp[i0:i1] = np.take_along_axis(lp, best, axis=-1)[..., 0]
-        out_label[i0:i1] = np.where(occupied, np.take_along_axis(lab, best, axis=-1)[..., 0], 0)
-        out_state[i0:i1] = np.where(occupied, STATE_OCCUPIED, np.where(mostly_free, STATE_FREE, STATE_UNKNOWN))
+        _reduce_sub_cells(
+            r.state, r.label, r.p_occ, r.label_prob, n[0], n[1], n[2], sub,
+            out_state[i0:i1], out_label[i0:i1], out_p[i0:i1], out_lp[i0:i1],
+        )  # fmt: skip
     return QueryResult(state=out_state.ravel(), label=out_label.ravel(), p_occ=out_p.ravel(), label_prob=out_lp.ravel())
+
+
+@nb.njit(cache=True, parallel=True)
+def _reduce_sub_cells(state, label, p_occ, lprob, n0, n1, n2, sub, out_state, out_label, out_p, out_lp):
+    # Each coarse cell from its sub^3 fine cells (fine grid (n0 sub, n1 sub, n2 sub), flat order): OCCUPIED if
+    # any is, FREE if at least half are, else UNKNOWN; p_occ, label_prob (and the label, when occupied) of
+    # its most probable fine cell, the first in (x, y, z) sub-cell order among equals.
+    f1, f2 = n1 * sub, n2 * sub
+    for i in nb.prange(n0):
+        for j in range(n1):
+            for k in range(n2):
+                best = -1
+                best_p = np.float32(0.0)
+                occupied = False
+                n_free = 0
+                for a in range(sub):
+                    for b in range(sub):
+                        row = ((i * sub + a) * f1 + j * sub + b) * f2 + k * sub
+                        for c in range(sub):
+                            t = row + c
+                            if best < 0 or p_occ[t] > best_p:
+                                best, best_p = t, p_occ[t]
+                            if state[t] == STATE_OCCUPIED:
+                                occupied = True
+                            elif state[t] == STATE_FREE:
+                                n_free += 1
+                out_p[i, j, k] = best_p
+                out_lp[i, j, k] = lprob[best]
+                if occupied:
+                    out_state[i, j, k] = STATE_OCCUPIED
+                    out_label[i, j, k] = label[best]
+                else:
+                    out_state[i, j, k] = STATE_FREE if 2 * n_free >= sub * sub * sub else STATE_UNKNOWN
+                    out_label[i, j, k] = 0
