@@ -500,12 +500,10 @@ class HierarchicalMemory:
             if cells > self.hcfg.max_grid_voxels:
                 # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
                 f = int(np.ceil(f * (cells / self.hcfg.max_grid_voxels) ** (1 / 3)))
-        if f > 1:
-            # A coarse voxel is free / wall when any of its free-cache voxels is.
-            free_ijk, wall_ijk, voxel = free_ijk // f, wall_ijk // f, voxel * f
         return segment_rooms(
-            free_ijk, wall_ijk, voxel=voxel, door_width=self.hcfg.door_width,
+            free_ijk, wall_ijk, voxel=voxel * f, door_width=self.hcfg.door_width,
             min_room_area=self.hcfg.min_room_area, min_opening_voxels=self.hcfg.min_opening_voxels,
+            free_factor=f,
         )  # fmt: skip
 
     def _apply_segmentation(self, seg: Segmentation | None) -> None:

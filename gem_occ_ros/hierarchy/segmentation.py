@@ -16,6 +16,11 @@ occupied memory Gaussian). On a voxel grid covering both:
 4. Openings: pairs of 6-neighbouring open voxels with different labels; each label pair sharing at least
    ``min_opening_voxels`` of them is an opening (a graph edge) located at their centroid. Two segments can
    only touch through free space, so an edge never goes through a wall.
+
+The grid's voxel (``segment_voxel``) is coarser than the free-cache voxel: a grid voxel is free / wall when
+any of its free-cache voxels is, and two open neighbours connect (in steps 2-4) only through a face that
+free space crosses at the free-cache voxel. A wall thinner than a grid voxel otherwise joins the rooms on
+its two sides wherever its evidence is missing (both grid voxels around it are partly free).
 """
 
 from __future__ import annotations
@@ -112,9 +117,123 @@ def _lookup_kernel(pts, owner, origin, inv_voxel):
     return out
 
 
+_MAX_BITS_FACTOR = 4
+"""Up to 4^3 = 64 fine voxels per segmentation voxel are told apart (one bit each); coarser grids (very
+large maps) treat a segmentation voxel as one fine voxel: any free fine voxel in it makes it free and
+connected to its free neighbours."""
+
+
+def _free_bits(fine: np.ndarray, bit_factor: int, fac: int, origin: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Per segmentation voxel, one bit per fine free voxel inside it (sub-index (sx f + sy) f + sz)."""
+    dtype = np.uint8 if bit_factor <= 2 else (np.uint32 if bit_factor == 3 else np.uint64)
+    return _free_bits_kernel(fine, bit_factor, fac, np.asarray(origin, np.int64), shape, dtype)
+
+
 @nb.njit(cache=True)
-def _bfs(labels: np.ndarray, passable: np.ndarray) -> None:
-    """Multi-source breadth-first label growth, 6-connected, through ``passable`` voxels (in place)."""
+def _free_bits_kernel(fine, bit_factor, fac, origin, shape, dtype):
+    # A fine voxel listed twice (the active cache and a submap both hold it) sets its bit once.
+    bits = np.zeros(shape, dtype=dtype)
+    one = dtype(1)
+    for r in range(fine.shape[0]):
+        i = fine[r, 0] // fac - origin[0]
+        j = fine[r, 1] // fac - origin[1]
+        k = fine[r, 2] // fac - origin[2]
+        if bit_factor == fac:
+            b = ((fine[r, 0] % fac) * fac + fine[r, 1] % fac) * fac + fine[r, 2] % fac
+        else:
+            b = 0
+        bits[i, j, k] |= one << dtype(b)
+    return bits
+
+
+def _passable_faces(bits: np.ndarray, open_: np.ndarray, fac: int) -> np.ndarray:
+    """(3, nx, ny, nz) bool: the face between open voxels v and v + e_axis (stored at v) is crossed by free
+    space at the fine voxel: some fine free voxel of v's last layer along the axis has its neighbour in the
+    first layer of v + e_axis free too.
+
+    A wall thinner than a segmentation voxel, whose evidence is missing where two rooms' free space ends on
+    either side of it, leaves both voxels around it free and 6-adjacent; rays never cross the wall, so at the
+    fine voxel the gap shows and the rooms stay apart.
+    """
+    strides = (fac * fac, fac, 1)
+    last = []
+    for d in range(3):
+        m = 0
+        for b in range(fac**3):
+            if (b // strides[d]) % fac == fac - 1:
+                m |= 1 << b
+        last.append(m)
+    shifts = np.array([(fac - 1) * s for s in strides], dtype=np.int64)
+    return _faces_kernel(bits, open_, np.array(last, dtype=np.uint64), shifts)
+
+
+@nb.njit(cache=True)
+def _faces_kernel(bits, open_, last, shifts):
+    nx, ny, nz = open_.shape
+    faces = np.zeros((3, nx, ny, nz), dtype=np.bool_)
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                if not open_[i, j, k]:
+                    continue
+                u = np.uint64(bits[i, j, k])
+                for d in range(3):
+                    a, b, c = i + (d == 0), j + (d == 1), k + (d == 2)
+                    if a >= nx or b >= ny or c >= nz or not open_[a, b, c]:
+                        continue
+                    v = np.uint64(bits[a, b, c])
+                    if ((u & last[d]) >> np.uint64(shifts[d])) & v:
+                        faces[d, i, j, k] = True
+    return faces
+
+
+@nb.njit(cache=True)
+def _label_components(mask, faces):
+    """6-connected components of ``mask`` through passable faces, numbered 1.. in raster order of their first
+    voxel (as ``scipy.ndimage.label`` numbers them); returns (int32 labels, count)."""
+    nx, ny, nz = mask.shape
+    n = nx * ny * nz
+    lab = np.zeros(mask.shape, dtype=np.int32)
+    flat = lab.reshape(n)
+    m = mask.reshape(n)
+    queue = np.empty(n, dtype=np.int64)
+    syz = ny * nz
+    count = 0
+    for s in range(n):
+        if not m[s] or flat[s]:
+            continue
+        count += 1
+        flat[s] = count
+        head, tail = 0, 1
+        queue[0] = s
+        while head < tail:
+            c = queue[head]
+            head += 1
+            x, y, z = c // syz, (c // nz) % ny, c % nz
+            for d in range(6):
+                axis = d // 2
+                if d % 2 == 0:
+                    if (axis == 0 and x == 0) or (axis == 1 and y == 0) or (axis == 2 and z == 0):
+                        continue
+                    q = c - (syz if axis == 0 else (nz if axis == 1 else 1))
+                    qx, qy, qz = q // syz, (q // nz) % ny, q % nz
+                    ok = faces[axis, qx, qy, qz]
+                else:
+                    if (axis == 0 and x == nx - 1) or (axis == 1 and y == ny - 1) or (axis == 2 and z == nz - 1):
+                        continue
+                    q = c + (syz if axis == 0 else (nz if axis == 1 else 1))
+                    ok = faces[axis, x, y, z]
+                if ok and m[q] and flat[q] == 0:
+                    flat[q] = count
+                    queue[tail] = q
+                    tail += 1
+    return lab, count
+
+
+@nb.njit(cache=True)
+def _bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces: bool) -> None:
+    """Multi-source breadth-first label growth, 6-connected, through ``passable`` voxels (in place), and
+    with ``use_faces`` only through passable faces (``_passable_faces``)."""
     nx, ny, nz = labels.shape
     n = nx * ny * nz
     flat = labels.reshape(n)
@@ -160,6 +279,11 @@ def _bfs(labels: np.ndarray, passable: np.ndarray) -> None:
                     continue
                 q = c + 1
             if flat[q] == 0 and pas[q]:
+                if use_faces:
+                    # The face between c and q is stored at the lower of the two.
+                    lo = min(c, q)
+                    if not faces[d // 2, lo // syz, (lo // nz) % ny, lo % nz]:
+                        continue
                 flat[q] = lab
                 queue[tail] = q
                 tail += 1
@@ -184,38 +308,44 @@ def segment_rooms(
     door_width: float,
     min_room_area: float,
     min_opening_voxels: int = 4,
+    free_factor: int = 1,
 ) -> Segmentation | None:
     """Segment free space into rooms (rule in the module docstring); None when there is no free space.
 
     Args:
-        free_ijk: (F, 3) int indices of voxels crossed by free rays.
-        wall_ijk: (W, 3) int indices of voxels with wall evidence.
-        voxel: Voxel edge (m).
+        free_ijk: (F, 3) int indices of voxels crossed by free rays, ``free_factor`` times finer than
+            ``voxel`` on each axis.
+        wall_ijk: (W, 3) int indices of voxels with wall evidence (the same fine voxels).
+        voxel: Voxel edge (m) of the segmentation grid.
         door_width: Openings narrower than this (m) separate rooms.
         min_room_area: Smallest core footprint (m^2) that makes a room.
         min_opening_voxels: Shared open voxels needed for an opening.
+        free_factor: Fine voxels per segmentation voxel and axis. A segmentation voxel is free / wall when
+            any of its fine voxels is; two 6-adjacent open voxels are connected only where free space is
+            continuous at the fine voxel across their shared face (see ``_passable_faces``).
     """
     free_ijk = np.asarray(free_ijk, dtype=np.int64).reshape(-1, 3)
     wall_ijk = np.asarray(wall_ijk, dtype=np.int64).reshape(-1, 3)
     if len(free_ijk) == 0:
         return None
-    allv = np.concatenate([free_ijk, wall_ijk])
-    # One voxel of margin so the walk and the shifts never wrap.
-    a_lo, a_hi = column_minmax(allv, dtype=np.int64)
-    origin = a_lo - 1
-    shape = tuple(int(v) for v in a_hi - origin + 2)
-    free = np.zeros(shape, dtype=bool)
-    wall = np.zeros(shape, dtype=bool)
-    f = free_ijk - origin
-    free[f[:, 0], f[:, 1], f[:, 2]] = True
+    fac = int(free_factor)
+    a_lo, a_hi = column_minmax(free_ijk, dtype=np.int64)
     if len(wall_ijk):
-        w = wall_ijk - origin
+        w_lo, w_hi = column_minmax(wall_ijk, dtype=np.int64)
+        a_lo, a_hi = np.minimum(a_lo, w_lo), np.maximum(a_hi, w_hi)
+    # One voxel of margin so the walk and the shifts never wrap.
+    origin = a_lo // fac - 1
+    shape = tuple(int(v) for v in a_hi // fac - origin + 2)
+    bits = _free_bits(free_ijk, min(fac, _MAX_BITS_FACTOR), fac, origin, shape)
+    wall = np.zeros(shape, dtype=bool)
+    if len(wall_ijk):
+        w = wall_ijk // fac - origin
         wall[w[:, 0], w[:, 1], w[:, 2]] = True
-    open_ = free & ~wall
+    open_ = (bits != 0) & ~wall
+    faces = _passable_faces(bits, open_, fac if fac <= _MAX_BITS_FACTOR else 1)
 
     core = open_ & (_horizontal_wall_distance(wall) * voxel > 0.5 * door_width)
-    lab, n_lab = ndimage.label(core, structure=ndimage.generate_binary_structure(3, 1))
-    lab = lab.astype(np.int32)
+    lab, n_lab = _label_components(core, faces)
     if n_lab:
         areas = _footprint_areas(lab, n_lab, voxel)
         small = np.flatnonzero(areas < min_room_area)
@@ -232,10 +362,10 @@ def segment_rooms(
         n_lab = 1 if open_.any() else 0
         if n_lab == 0:
             return None
-    _bfs(lab, open_)
+    _bfs(lab, open_, faces, True)
     open_labels = np.where(open_, lab, 0).astype(np.int32)
     owner = lab.copy()
-    _bfs(owner, np.ones(shape, dtype=bool))
+    _bfs(owner, np.ones(shape, dtype=bool), faces, False)
 
     seg = Segmentation(origin=origin, voxel=float(voxel), owner=owner, open_labels=open_labels)
     areas = _footprint_areas(open_labels, n_lab, voxel)
@@ -246,7 +376,7 @@ def segment_rooms(
         lo = (np.array([b.start for b in box]) + origin) * voxel
         hi = (np.array([b.stop for b in box]) + origin) * voxel
         seg.segments[label] = SegmentInfo(label, int(counts[label]), float(areas[label]), float(lo[2]), lo, hi)
-    seg.openings = _openings(open_labels, origin, voxel, min_opening_voxels)
+    seg.openings = _openings(open_labels, faces, origin, voxel, min_opening_voxels)
     return seg
 
 
@@ -262,13 +392,15 @@ def _horizontal_wall_distance(wall: np.ndarray) -> np.ndarray:
     return dist
 
 
-def _openings(open_labels: np.ndarray, origin: np.ndarray, voxel: float, min_voxels: int) -> list[Opening]:
+def _openings(
+    open_labels: np.ndarray, faces: np.ndarray, origin: np.ndarray, voxel: float, min_voxels: int
+) -> list[Opening]:
     pairs = []
     cents = []
     for axis in range(3):
         a = np.moveaxis(open_labels, axis, 0)
         la, lb = a[:-1], a[1:]
-        m = (la > 0) & (lb > 0) & (la != lb)
+        m = (la > 0) & (lb > 0) & (la != lb) & np.moveaxis(faces[axis], axis, 0)[:-1]
         if not m.any():
             continue
         idx = np.argwhere(m)

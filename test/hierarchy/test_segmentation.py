@@ -66,3 +66,35 @@ def test_no_free_space_gives_none_and_keys_decode():
     off, m = 1 << 20, (1 << 21) - 1
     keys = ((ijk[:, 0] + off) & m) << 42 | ((ijk[:, 1] + off) & m) << 21 | ((ijk[:, 2] + off) & m)
     assert np.array_equal(unpack_keys(keys), ijk) and np.array_equal(pack_keys(ijk), keys)
+
+
+def test_unseen_thin_wall_between_coarse_voxels_is_no_opening():
+    # Rooms A | B | C with one door (A-B); C is closed off from B by a partition (x index 82, 0.1 m) whose
+    # wall evidence is missing over a patch, as where furniture hid it. Rays never cross the wall, so at the
+    # free voxel (0.1 m) B's and C's free space stay apart; a 0.2 m segmentation voxel holds the partition
+    # and one free voxel of C.
+    free, wall, _ = rooms_in_a_row((4.0, 4.0, 4.0))
+    free = free[free[:, 0] != 82]  # the B-C doorway closed: no free voxel in the partition
+    closed = np.array([[82, y, z] for y in range(1, 41) for z in range(25)])
+    wall = np.unique(np.concatenate([wall, closed]), axis=0)
+    unseen = (wall[:, 0] == 82) & (wall[:, 1] >= 5) & (wall[:, 1] < 12) & (wall[:, 2] >= 3) & (wall[:, 2] < 10)
+    wall = wall[~unseen]
+    opts = {"voxel": 2 * VOXEL, "door_width": 1.1, "min_room_area": 1.0}
+
+    def rooms_paired(seg):
+        a, b, c = (int(seg.lookup([[x, 2.0, 1.0]])[0]) for x in (2.0, 6.0, 10.0))
+        assert len({a, b, c}) == 3
+        names = {a: "A", b: "B", c: "C"}
+        return {"".join(sorted(names[p] for p in op.labels)) for op in seg.openings}
+
+    # Without the fine voxels (segmentation voxels free when any fine one is): B and C touch through the wall.
+    coarse_only = segment_rooms(free // 2, wall // 2, **opts)
+    assert rooms_paired(coarse_only) == {"AB", "BC"}
+    # With them, connected only through faces free space crosses at the fine voxel: only the doorway.
+    seg = segment_rooms(free, wall, free_factor=2, **opts)
+    assert rooms_paired(seg) == {"AB"}
+    (op,) = seg.openings
+    assert abs(op.center[0] - 4.15) < 0.3 and abs(op.center[1] - 2.1) < 0.3
+    # A fine voxel listed twice (the cache and a submap both hold it) changes nothing.
+    again = segment_rooms(np.concatenate([free, free[free[:, 0] == 83]]), wall, free_factor=2, **opts)
+    assert rooms_paired(again) == {"AB"}
