@@ -95,6 +95,29 @@ class CompactGaussians:
         return CompactGaussians({k: np.concatenate([old[k], new[k]]) for k in old}, anchor=self.anchor,
                                 float16=self.float16)  # fmt: skip
 
+    def replaced(self, rows: np.ndarray, arrays: dict[str, np.ndarray], new: dict[str, np.ndarray]) -> CompactGaussians:
+        """These Gaussians with ``rows`` replaced by ``arrays`` and ``new`` appended (full-precision arrays);
+        only those are encoded, and rows are re-sorted by x centre."""
+        if self.float16:
+            a = _encode({k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}, self.anchor)
+            b = _encode({k: np.asarray(new[k], dtype=FIELDS[k][1]) for k in FIELDS}, self.anchor)
+            if a is None or b is None:  # beyond the int16 range of this anchor: re-encode all of it
+                full = self.to_arrays()
+                for k in FIELDS:
+                    full[k][rows] = arrays[k]
+                both = {k: np.concatenate([full[k], np.asarray(new[k], dtype=FIELDS[k][1])]) for k in FIELDS}
+                return CompactGaussians.from_arrays(both, anchor=self.anchor, float16=True)
+        else:
+            a = {k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}
+            b = {k: np.asarray(new[k], dtype=FIELDS[k][1]) for k in FIELDS}
+        old = self._load()
+        out = {}
+        for k, v in old.items():
+            v = v.copy()
+            v[rows] = a[k]
+            out[k] = np.concatenate([v, b[k]])
+        return CompactGaussians(out, anchor=self.anchor, float16=self.float16)
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Full-precision field arrays (as ``GaussianStore.arrays``)."""
         a = self._load()

@@ -33,6 +33,7 @@ import numpy as np
 from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
+from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import (
     accumulate_box_sums,
@@ -190,8 +191,15 @@ class HierarchicalMemory:
         ms["cache"] += _lap(t)
 
         glimpses = sorted(i for i in glimpsed - touched if i in self.submaps and not self.submaps[i].active)
-        if glimpses and not self.hcfg.fuse_glimpses:
-            obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(self.owner(obs.batch.mu), glimpses)))
+        if glimpses:
+            # A glimpse's surface evidence goes into the glimpsed submap, not the cache: the submap's own
+            # Gaussians are not in the cache to be matched, and would get a second layer on their surfaces.
+            own = self.owner(obs.batch.mu)
+            t = time.perf_counter()
+            if self.hcfg.fuse_glimpses:
+                self._fuse_inactive(glimpses, own, obs)
+            ms["match_fuse"] = ms.get("match_fuse", 0.0) + _lap(t)
+            obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(own, glimpses)))
         fuse_observation(self.cache, obs, cfg, st)
 
         self.frames += 1
@@ -295,6 +303,43 @@ class HierarchicalMemory:
             for key in [k for k in self._lru if k[0] == sid]:
                 del self._lru[key]
         return changed
+
+    def _fuse_inactive(self, ids: list[int], own: np.ndarray, obs: Any) -> None:
+        """Fuse the evidence falling in inactive submaps the frame only glimpses into those submaps, in place:
+        the Gaussians near it are decoded into a scratch store, matched and fused by the core rule, and
+        written back with the new ones (re-encoded, x order restored)."""
+        cfg = self.cfg
+        # Matching looks one hash cell around an evidence point, whose cell may hold a Gaussian a cell away.
+        reach = 2.0 * cfg.hash_cell
+        for sid in ids:
+            sm = self.submaps.get(sid)
+            sel = own == sid
+            if sm is None or sm.gaussians is None or sm.gaussians.offloaded or not sel.any():
+                continue
+            part = obs.batch.subset(sel)
+            lo, hi = column_minmax(part.mu)
+            rows = sm.gaussians.rows_in(lo - reach, hi + reach)
+            scratch = GaussianStore.from_arrays(
+                sm.gaussians.decode_fields(tuple(FIELDS), rows), cell_size=cfg.hash_cell
+            )
+            n_old = scratch.n
+            fuse_evidence(scratch, part, cfg, stamp=obs.stamp)
+            fused = scratch.arrays()
+            sm.gaussians = sm.gaussians.replaced(
+                rows, {k: v[:n_old] for k, v in fused.items()}, {k: v[n_old:] for k, v in fused.items()}
+            )
+            sm.num_gaussians = sm.gaussians.n
+            if scratch.n > n_old:
+                new = scratch.subset(np.arange(n_old, scratch.n))
+                b = new.bounds(sigmas=cfg.query_cutoff)
+                if b is not None:
+                    sm.lo, sm.hi = np.minimum(sm.lo, b[0]), np.maximum(sm.hi, b[1])
+                walls = self._wall_ijk(new.mu, new.logodds)
+                if len(walls):
+                    both = np.concatenate([sm.wall_ijk.astype(np.int64), walls.astype(np.int64)])
+                    sm.wall_ijk = unpack_keys(np.unique(pack_keys(both))).astype(np.int32)
+            for key in [k for k in self._lru if k[0] == sid]:
+                del self._lru[key]
 
     def _track_camera(self, cam: np.ndarray, stamp_ns: int) -> None:
         sid = int(self.owner(cam[None])[0])

@@ -265,3 +265,53 @@ def test_a_glimpse_carves_floaters_of_an_inactive_submap_in_place():
     assert after[(0.0, 0.0, 1.5)] < 2.0 - 1e-3
     assert after[(0.0, 0.0, 3.5)] == pytest.approx(2.0, abs=1e-3)
     assert after[(30.0, 0.0, 1.5)] == pytest.approx(2.0, abs=1e-3)
+
+
+def test_a_glimpse_is_fused_into_the_inactive_submap_in_place():
+    from gem_occ_ros.config import MapperConfig
+    from gem_occ_ros.core.fusion import fuse_evidence
+    from gem_occ_ros.core.steps import IntegrateStats, lift_observation
+    from gem_occ_ros.core.store import GaussianStore
+    from gem_occ_ros.hierarchy.compact import CompactGaussians
+    from gem_occ_ros.hierarchy.submap import Submap
+    from gem_occ_ros.labels import NUM_CLASSES
+    from gem_occ_ros.types import LocalEvidence
+
+    # An inactive room holds a wall 3 m in front of the camera, as first mapped. A glimpse of it again (the
+    # submap not paged in) must strengthen those Gaussians, not add a second layer, and must not touch the
+    # cache; a glimpse of more wall beside it adds Gaussians to the room.
+    mem = HierarchicalMemory(MapperConfig())
+    h, w = 48, 64
+    K = np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]])
+
+    def wall_seen_from(x: float):
+        T = np.eye(4)
+        T[0, 3] = x
+        ev = LocalEvidence(
+            depth=np.full((h, w), 3.0, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
+            confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool), K=K, T_world_cam=T,
+        )  # fmt: skip
+        return lift_observation([ev], mem.cfg, IntegrateStats())
+
+    first = wall_seen_from(0.0)
+    room = GaussianStore(mem.cfg.hash_cell)
+    fuse_evidence(room, first.batch, mem.cfg)
+    sm = Submap(7, room.mu.min(axis=0) - 0.1, room.mu.max(axis=0) + 0.1)
+    sm.gaussians = CompactGaussians.from_store(room, anchor=room.mu.mean(axis=0), float16=True)
+    mem.submaps[7] = sm
+    n0 = sm.gaussians.n
+    seen0 = sm.gaussians.to_arrays()["count"].sum()
+
+    again = wall_seen_from(0.0)
+    mem._fuse_inactive([7], np.full(len(again.batch), 7), again)
+    a = sm.gaussians.to_arrays()
+    assert mem.cache.n == 0
+    assert sm.gaussians.n <= 1.05 * n0, "the glimpse matched the room's Gaussians instead of adding a layer"
+    assert a["count"].sum() > seen0 + 0.9 * len(again.batch)
+    assert np.all(np.diff(a["mu"][:, 0]) >= 0)  # still sorted by x for the dense queries
+
+    beside = wall_seen_from(1.5)
+    mem._fuse_inactive([7], np.full(len(beside.batch), 7), beside)
+    grown = sm.gaussians.to_arrays()["mu"]
+    assert sm.gaussians.n > 1.2 * n0 and grown[:, 0].max() > room.mu[:, 0].max() + 1.0
+    assert sm.num_gaussians == sm.gaussians.n and sm.hi[0] >= grown[:, 0].max()
