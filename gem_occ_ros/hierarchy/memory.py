@@ -693,24 +693,15 @@ class HierarchicalMemory:
         if dst.gaussians is not None and dst.gaussians.offloaded:
             dst.gaussians.page_in()
         n_new = len(part["mu"])
-        if dst.gaussians is not None and n_new and not self.hcfg.fuse_glimpses:
-            # Without fused glimpses the newcomers are not re-observations of the submap's surfaces (those
-            # were dropped), only Gaussians a moved boundary hands over: append them, encoding only them.
-            dst.gaussians = dst.gaussians.extended(part)
-            dst.num_gaussians = dst.gaussians.n
-            mu = np.asarray(part["mu"], np.float64)
-            reach = self.cfg.query_cutoff * np.sqrt(np.maximum(np.asarray(part["cov"], np.float64)[:, [0, 3, 5]], 0.0))
-            p_lo, _ = column_minmax(mu - reach)
-            _, p_hi = column_minmax(mu + reach)
-            dst.lo, dst.hi = np.minimum(dst.lo, p_lo), np.maximum(dst.hi, p_hi)
-            walls = np.concatenate([dst.wall_ijk, self._wall_ijk(part["mu"], part["logodds"])])
-            dst.wall_ijk = unpack_keys(np.unique(pack_keys(walls.astype(np.int64)))).astype(np.int32)
+        if n_new == 0:
             return
+        # Handed over by a moved boundary, the newcomers may cover surfaces the submap saw too (from the other
+        # side of the old boundary): merge them with what it holds. Appending them unmerged (encoding only
+        # them) cost 0.3 IoU points against flat on the 1-storey perspective building.
         old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
         arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part
         store = GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
-        if self.hcfg.compact_on_deactivate and n_new:
-            # Merge the newcomers with what the submap held (a glimpse re-observed its surfaces).
+        if self.hcfg.compact_on_deactivate:
             maintain(store, self._compact_cfg(), cursor=store.n - n_new, budget=n_new)
         self._store_inactive(dst, store)
 
