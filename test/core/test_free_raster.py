@@ -22,35 +22,31 @@ def _cache(lo, hi, n: int, seed: int = 3) -> FreeSpaceCache:
     return FreeSpaceCache.from_arrays(arrays, voxel=0.1)
 
 
+def _raster_equals_lookups(cache, bmin, extent, res, min_count, monkeypatch, *, unused: str) -> None:
+    """Rasterize a box with the kernel ``unused`` disabled; the cells must be the point lookups' ones."""
+    calls = []
+    monkeypatch.setattr(free_raster, unused, lambda *a: calls.append(a))
+    bmin = np.asarray(bmin, float)
+    shape = tuple(int(v) for v in np.ceil(np.asarray(extent, float) / res))
+    out = np.zeros(int(np.prod(shape)), bool)
+    cache.rasterize(bmin, shape, res, min_count=min_count, out=out)
+    ref = cache.is_free(box_centres(bmin, shape, res), min_count=min_count)
+    assert not calls, f"{unused} must not run for this box"
+    assert ref.any() and not ref.all()
+    assert np.array_equal(out, ref)
+
+
 @pytest.mark.parametrize("res", [0.03, 0.05, 0.1])
 def test_small_box_in_a_large_map_probes_and_matches_point_lookups(res, monkeypatch):
     # 60k voxels over 12 x 12 x 2.5 m; the box (1 m a side) has ~1500 voxels: the probe path.
     cache = _cache([-60, -60, 0], [60, 60, 25], 60_000)
-    scans = []
-    monkeypatch.setattr(free_raster, "_raster_scan", lambda *a: scans.append(a))
-    bmin = np.array([0.37, -0.52, 0.31])
-    shape = tuple(int(v) for v in np.ceil(np.array([1.0, 1.1, 0.9]) / res))
-    out = np.zeros(int(np.prod(shape)), bool)
-    cache.rasterize(bmin, shape, res, min_count=2, out=out)
-    ref = cache.is_free(box_centres(bmin, shape, res), min_count=2)
-    assert not scans, "a small box in a large table must probe, not scan"
-    assert ref.any() and not ref.all()
-    assert np.array_equal(out, ref)
+    _raster_equals_lookups(cache, [0.37, -0.52, 0.31], [1.0, 1.1, 0.9], res, 2, monkeypatch, unused="_raster_scan")
 
 
 @pytest.mark.parametrize("res", [0.05, 0.2])
 def test_box_larger_than_the_map_scans_and_matches_point_lookups(res, monkeypatch):
     cache = _cache([-5, -5, 0], [25, 25, 12], 3000)
-    probes = []
-    monkeypatch.setattr(free_raster, "_raster_lookup", lambda *a: probes.append(a))
-    bmin = np.array([-0.83, -0.61, -0.17])
-    shape = tuple(int(v) for v in np.ceil(np.array([3.6, 3.4, 1.5]) / res))
-    out = np.zeros(int(np.prod(shape)), bool)
-    cache.rasterize(bmin, shape, res, min_count=1, out=out)
-    ref = cache.is_free(box_centres(bmin, shape, res), min_count=1)
-    assert not probes, "a box covering the whole map must scan the table"
-    assert ref.any() and not ref.all()
-    assert np.array_equal(out, ref)
+    _raster_equals_lookups(cache, [-0.83, -0.61, -0.17], [3.6, 3.4, 1.5], res, 1, monkeypatch, unused="_raster_lookup")
 
 
 def test_empty_cache_leaves_the_grid_untouched():
