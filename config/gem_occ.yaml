@@ -74,7 +74,7 @@ gem_occ:
       deactivate_after: 6          # observations without evidence before a submap leaves the cache
       deactivate_per_frame: 1      # at most this many submaps leave the cache per observation (0 = all)
       activate_fraction: 0.05      # share of a frame's points that pages an inactive submap in
-      fuse_glimpses: true          # fuse a glimpse of an inactive submap into it, in place (else free space only)
+      fuse_glimpses: false         # fuse a glimpse of an inactive submap into it, in place (else free space only)
       ray_samples: 3               # points per sampled ray that mark touched submaps
       compact_on_deactivate: true  # merge / prune a submap when it leaves the cache
       compact_merge_scale: 0.5     # merge radius / overlap factor of that pass (1 = the flat maintenance merge)

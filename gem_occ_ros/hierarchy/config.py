@@ -69,10 +69,10 @@ class HierarchyConfig(ConfigSection):
         max=1.0,
     )
     fuse_glimpses: bool = param(
-        True,
+        False,
         "Fuse a glimpse's surface evidence (in an inactive submap not paged in) into that submap in place "
-        "(its Gaussians near the evidence decoded, matched, fused and re-encoded); false = only the glimpse's "
-        "free space is used (it carves the submap in place)",
+        "(its Gaussians near the evidence decoded, matched, fused and re-encoded: closer to the flat map, "
+        "slower per frame); false = only the glimpse's free space is used (it carves the submap in place)",
     )
     ray_samples: int = param(
         3, "Points per sampled ray (between camera and hit) that mark the submaps a frame touches", min=0, max=32
