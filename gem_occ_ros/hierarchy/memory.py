@@ -192,8 +192,9 @@ class HierarchicalMemory:
 
         glimpses = sorted(i for i in glimpsed - touched if i in self.submaps and not self.submaps[i].active)
         if glimpses:
-            # A glimpse's surface evidence goes into the glimpsed submap, not the cache: the submap's own
-            # Gaussians are not in the cache to be matched, and would get a second layer on their surfaces.
+            # A glimpse's surface evidence never goes into the cache (the submap's own Gaussians are not there
+            # to be matched, and would get a second layer on their surfaces): fused into the glimpsed submap in
+            # place, or dropped.
             own = self.owner(obs.batch.mu)
             t = time.perf_counter()
             if self.hcfg.fuse_glimpses:
@@ -697,7 +698,7 @@ class HierarchicalMemory:
             return
         # Handed over by a moved boundary, the newcomers may cover surfaces the submap saw too (from the other
         # side of the old boundary): merge them with what it holds. Appending them unmerged (encoding only
-        # them) cost 0.3 IoU points against flat on the 1-storey perspective building.
+        # them) cost 0.3 IoU points against flat on the 1-storey perspective building (glimpses fused).
         old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
         arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part
         store = GaussianStore.from_arrays(arrays, cell_size=self.cfg.hash_cell)
