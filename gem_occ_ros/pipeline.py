@@ -364,6 +364,8 @@ class MappingPipeline:
                 if isinstance(step, str):  # queries over both rooms (one of them inactive by then)
                     scratch.query(_WARM_QUERY_POINTS)
                     scratch.query_box(_WARM_BOX[0], _WARM_BOX[1], 0.1)
+                    # A box small against the free-space table probes it voxel by voxel (core.free_raster).
+                    scratch.query_box(_WARM_SMALL_BOX[0], _WARM_SMALL_BOX[1], 0.05)
                 else:
                     scratch.integrate(step)
             scratch.maintain()
@@ -687,6 +689,7 @@ _WARM_ROOMS = (
 """Two rooms of the warm-up scene sharing the wall x = 4 m, with a door in it (below)."""
 _WARM_DOOR = (np.array([1.7, 0.0]), np.array([2.3, 2.1]))  # (y, z) ranges of the door in the shared wall
 _WARM_BOX = (np.array([-0.2, -0.2, -0.2]), np.array([8.2, 4.2, 2.7]))
+_WARM_SMALL_BOX = (np.array([1.0, 1.9, 1.0]), np.array([1.2, 2.1, 1.2]))
 _WARM_QUERY_POINTS = np.array(
     [[x, 2.0, z] for x in (0.0, 1.0, 2.0, 3.0, 5.0, 6.0, 7.0, 8.0) for z in (0.0, 1.2)]
 )  # on the floor and the end walls, and along the camera rows: occupied and free answers in both rooms
