@@ -38,7 +38,7 @@ __all__ = [
     "box_sums",
     "check_points",
     "finish_box_sums",
-    "finish_point_sums",
+    "finish_sums",
     "point_sums",
     "query_box",
     "query_box_with",
@@ -106,23 +106,14 @@ def accumulate_point_sums(
     )  # fmt: skip
 
 
-def finish_point_sums(
-    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed), label_prob float32)."""
-    logp, wsum, sem = sums
-    p_occ = (-np.expm1(logp)).astype(np.float32)
-    best = np.argmax(sem, axis=1) if sem.shape[0] else np.zeros(0, np.intp)
-    hit = wsum > 0.0
-    label = np.where(hit, best + 1, 0).astype(np.uint8)
-    lprob = np.where(hit, sem[np.arange(len(best)), best] / (wsum + _EPS), 0.0).astype(np.float32)
-    return p_occ, label, lprob
-
-
-def _states(p_occ: np.ndarray, label: np.ndarray, free: np.ndarray, tau_occ: float) -> tuple[np.ndarray, np.ndarray]:
-    occ = p_occ > tau_occ
-    state = np.where(occ, STATE_OCCUPIED, np.where(free, STATE_FREE, STATE_UNKNOWN)).astype(np.uint8)
-    return state, np.where(occ, label, 0).astype(np.uint8)
+def finish_sums(
+    sums: tuple[np.ndarray, np.ndarray, np.ndarray], free: np.ndarray, tau_occ: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The one rule that turns point or box sums into answers: (state uint8, label uint8, p_occ float32,
+    label_prob float32). OCCUPIED where p_occ > ``tau_occ``, else FREE where ``free`` (bool per point /
+    cell), else UNKNOWN; label = argmax + 1 where occupied (0 otherwise); label_prob wherever any Gaussian
+    contributed."""
+    return _finish_kernel(*sums, np.asarray(free, dtype=np.bool_), np.float32(tau_occ))
 
 
 def check_points(points: np.ndarray) -> np.ndarray:
@@ -143,9 +134,8 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
     n = pts.shape[0]
     sums = point_sums(n, store.prob.shape[1])
     accumulate_point_sums(store, pts, np.arange(n), cfg, sums)
-    p_occ, label, lprob = finish_point_sums(sums)
     is_free = free.is_free(pts, min_count=cfg.free_min_count) if free is not None else np.zeros(n, bool)
-    state, label = _states(p_occ, label, is_free, cfg.tau_occ)
+    state, label, p_occ, lprob = finish_sums(sums, is_free, cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
 
@@ -267,16 +257,14 @@ def finish_box_sums(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed), label_prob float32) of every
     cell of the box sums."""
-    logp = sums[0]
     # With tau_occ below every probability each cell keeps its label; the states are not used.
-    _, label, p_occ, lprob = _finish_box_states(*sums, np.zeros(len(logp), bool), np.float32(-1.0))
+    _, label, p_occ, lprob = finish_sums(sums, np.zeros(len(sums[0]), bool), -1.0)
     return p_occ, label, lprob
 
 
 @nb.njit(cache=True, parallel=True)
-def _finish_box_states(logp, wsum, sem, free, tau_occ):
-    # The sums' probabilities, label and state in one pass (float32 p_occ against float32 tau_occ, as numpy
-    # compares them in _states).
+def _finish_kernel(logp, wsum, sem, free, tau_occ):
+    # float32 p_occ against float32 tau_occ.
     n = logp.shape[0]
     n_c = sem.shape[1]
     state = np.empty(n, dtype=np.uint8)
@@ -392,7 +380,7 @@ def query_box_with(
     sums = box_sums(shape, n_classes)
     splat(bmin, shape, float(resolution), sums)
     free = free_cells(bmin, shape, float(resolution))
-    state, label, p_occ, lprob = _finish_box_states(*sums, free, np.float32(cfg.tau_occ))
+    state, label, p_occ, lprob = finish_sums(sums, free, cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
 

@@ -40,7 +40,7 @@ from gem_occ_ros.core.query import (
     accumulate_point_sums,
     box_shape,
     check_points,
-    finish_point_sums,
+    finish_sums,
     point_sums,
     query_box_with,
     query_points,
@@ -196,10 +196,10 @@ class HierarchicalMemory:
             # to be matched, and would get a second layer on their surfaces): fused into the glimpsed submap in
             # place, or dropped.
             own = self.owner(obs.batch.mu)
-            t = time.perf_counter()
             if self.hcfg.fuse_glimpses:
+                t = time.perf_counter()
                 self._fuse_inactive(glimpses, own, obs)
-            ms["match_fuse"] = ms.get("match_fuse", 0.0) + _lap(t)
+                ms["match_fuse"] = ms.get("match_fuse", 0.0) + _lap(t)
             obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(own, glimpses)))
         fuse_observation(self.cache, obs, cfg, st)
 
@@ -300,9 +300,7 @@ class HierarchicalMemory:
                 continue
             changed += apply_free_beta(view, beta, cfg)  # type: ignore[arg-type]
             sm.gaussians.update_evidence(view.logodds, view.free_count, view.rows)
-            # Decoded copies of the old arrays (point-query LRU) are stale now.
-            for key in [k for k in self._lru if k[0] == sid]:
-                del self._lru[key]
+            self._forget_decoded(sid)
         return changed
 
     def _fuse_inactive(self, ids: list[int], own: np.ndarray, obs: Any) -> None:
@@ -339,8 +337,12 @@ class HierarchicalMemory:
                 if len(walls):
                     both = np.concatenate([sm.wall_ijk.astype(np.int64), walls.astype(np.int64)])
                     sm.wall_ijk = unpack_keys(np.unique(pack_keys(both))).astype(np.int32)
-            for key in [k for k in self._lru if k[0] == sid]:
-                del self._lru[key]
+            self._forget_decoded(sid)
+
+    def _forget_decoded(self, sid: int) -> None:
+        """Drop the decoded copies of submap ``sid`` kept for point queries (its compact arrays changed)."""
+        for key in [k for k in self._lru if k[0] == sid]:
+            del self._lru[key]
 
     def _track_camera(self, cam: np.ndarray, stamp_ns: int) -> None:
         sid = int(self.owner(cam[None])[0])
@@ -839,10 +841,8 @@ class HierarchicalMemory:
         for store, lo, hi in [(self.cache, None, None)] + [(self._decoded(sm), sm.lo - m, sm.hi + m) for sm in near]:
             idx = np.arange(n) if lo is None else np.flatnonzero(_in_box(pts, lo, hi))
             accumulate_point_sums(store, pts, idx, self.cfg, sums)
-        p_occ, label, lprob = finish_point_sums(sums)
-        occ = p_occ > self.cfg.tau_occ
-        state = np.where(occ, STATE_OCCUPIED, STATE_UNKNOWN).astype(np.uint8)
-        return QueryResult(state=state, label=np.where(occ, label, 0).astype(np.uint8), p_occ=p_occ, label_prob=lprob)
+        state, label, p_occ, lprob = finish_sums(sums, np.zeros(n, bool), self.cfg.tau_occ)
+        return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
     def _decoded(self, sm: Submap) -> GaussianStore:
         """Decoded store of an inactive submap, kept in a small LRU (keyed by its compact arrays object)."""
