@@ -6,7 +6,7 @@ voxel is visited once and scatters its marked sub-cells onto the cell centres it
 arithmetic of ``is_free`` on the centre ``lo + (i + 0.5) res`` (as ``core.query.box_centres`` computes it),
 so cells on sub-cell boundaries fall on the same side as a point lookup. The voxels come from
 
-- a hash table (``FreeSpaceCache.table()``): either every slot is scanned, or the voxels of the box are
+- a hash table (``FreeSpaceCache.rasterize``): either every slot is scanned, or the voxels of the box are
   looked up one by one, whichever visits fewer (a small box in a large map looks up);
 - sorted keys (the hierarchy's compact submaps): only the x-range of the box is visited.
 
@@ -15,6 +15,8 @@ on the visiting order.
 """
 
 from __future__ import annotations
+
+import math
 
 import numba as nb
 import numpy as np
@@ -90,15 +92,6 @@ def _raster_lookup(keys, counts, masks, min_count, vox, lo, res, nx, ny, nz, out
                 _scatter_voxel(ix, iy, iz, masks[s], vox, inv, lo, res, nx, ny, nz, out)
 
 
-def _box_voxels(lo: np.ndarray, res: float, shape: tuple[int, int, int], voxel: float) -> int:
-    n = 1
-    for d in range(3):
-        v0 = int(np.floor((lo[d] + 0.5 * res) / voxel)) - 1
-        v1 = int(np.floor((lo[d] + (shape[d] - 0.5) * res) / voxel)) + 1
-        n *= max(v1 - v0 + 1, 0)
-    return n
-
-
 def rasterize_free(
     keys: np.ndarray,
     counts: np.ndarray,
@@ -136,17 +129,17 @@ def rasterize_free(
     res = float(resolution)
     nx, ny, nz = (int(v) for v in shape)
     start, stop = 0, n
+    inv = 1.0 / float(voxel)
     if sorted_keys:
         # x is the key's most significant field: voxels of the x-range [a, b] are one run of sorted keys.
-        a = int(np.floor((lo[0] + 0.5 * res) / voxel)) - 1
-        b = int(np.floor((lo[0] + (nx - 0.5) * res) / voxel)) + 1
+        a, b = _voxel_range(lo[0], res, nx, inv)
         # cell_key(x, -2^20, -2^20) is the smallest key of x-column x.
         low = -(1 << 20)
         start, stop = (int(v) for v in np.searchsorted(keys, [cell_key(a, low, low), cell_key(b + 1, low, low)]))
         if start >= stop:
             return
     # A probe costs a few slot reads where a scan reads one slot: probe when the box has far fewer voxels.
-    elif 4 * _box_voxels(lo, res, (nx, ny, nz), float(voxel)) < n:
+    elif 4 * math.prod(b - a + 1 for a, b in map(_voxel_range, lo, (res,) * 3, (nx, ny, nz), (inv,) * 3)) < n:
         _raster_lookup(keys, counts, masks, int(min_count), float(voxel), lo, res, nx, ny, nz, out)
         return
     _raster_scan(keys, counts, masks, start, stop, int(min_count), float(voxel), lo, res, nx, ny, nz, out)

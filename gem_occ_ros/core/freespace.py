@@ -289,10 +289,6 @@ class FreeSpaceCache:
         keys, counts, masks = _occupied_entries(self._keys, self._vals)
         return {"keys": keys, "counts": counts, "masks": masks}
 
-    def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The hash table as it is, no copy: keys (``EMPTY_KEY``, negative, in free slots), counts, masks."""
-        return self._keys, self._vals[:, 0], self._vals[:, 1]
-
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], *, voxel: float) -> FreeSpaceCache:
         """Inverse of ``arrays``; the table is sized for these voxels (at most half full), without the

@@ -80,21 +80,6 @@ class CompactGaussians:
             return cls(a, anchor=anchor, float16=False)
         return cls(encoded, anchor=anchor, float16=True)
 
-    def extended(self, arrays: dict[str, np.ndarray]) -> CompactGaussians:
-        """These Gaussians plus more (full-precision arrays), encoding only the new ones (x order kept)."""
-        if len(arrays["mu"]) == 0:
-            return self
-        if self.float16:
-            new = _encode({k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}, self.anchor)
-            if new is None:  # beyond the int16 range of this anchor: re-encode all of it
-                both = {k: np.concatenate([v, arrays[k]]) for k, v in self.to_arrays().items()}
-                return CompactGaussians.from_arrays(both, anchor=self.anchor, float16=True)
-        else:
-            new = {k: np.asarray(arrays[k], dtype=FIELDS[k][1]) for k in FIELDS}
-        old = self._load()
-        return CompactGaussians({k: np.concatenate([old[k], new[k]]) for k in old}, anchor=self.anchor,
-                                float16=self.float16)  # fmt: skip
-
     def replaced(self, rows: np.ndarray, arrays: dict[str, np.ndarray], new: dict[str, np.ndarray]) -> CompactGaussians:
         """These Gaussians with ``rows`` replaced by ``arrays`` and ``new`` appended (full-precision arrays);
         only those are encoded, and rows are re-sorted by x centre."""

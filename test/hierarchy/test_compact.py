@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.query import box_centres
 from gem_occ_ros.core.spatial_hash import pack_keys
@@ -81,8 +80,7 @@ def test_rasterized_free_equals_point_lookups_on_box_centres():
             assert ref.any() and not ref.all()
             # The active table as it is (empty slots skipped), and a submap's sorted voxels (x-range only).
             from_table = np.zeros(len(ref), bool)
-            rasterize_free(*fc.table(), voxel=0.1, bbox_min=bmin, shape=shape, resolution=res, min_count=2,
-                           out=from_table)  # fmt: skip
+            fc.rasterize(bmin, shape, res, min_count=2, out=from_table)
             from_sorted = np.zeros(len(ref), bool)
             cf.rasterize(bmin, shape, res, min_count=2, out=from_sorted)
             assert np.array_equal(from_table, ref), res
@@ -119,13 +117,14 @@ def test_compact_splat_equals_the_decoded_store():
             assert np.allclose(x, y, rtol=1e-6, atol=1e-9)
 
 
-def test_extending_encodes_only_the_newcomers_and_keeps_x_order():
+def test_appending_encodes_only_the_newcomers_and_keeps_x_order():
     st = _store(800, seed=7)
     a = st.arrays()
     first = {k: v[:500] for k, v in a.items()}
     more = {k: v[500:] for k, v in a.items()}
     anchor = np.array([5.0, 0.0, 0.0])
-    grown = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).extended(more)
+    no_rows, none = np.zeros(0, np.int64), {k: v[:0] for k, v in a.items()}
+    grown = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).replaced(no_rows, none, more)
     whole = CompactGaussians.from_arrays(a, anchor=anchor, float16=True)
     assert grown.n == whole.n == 800 and np.all(np.diff(grown.arrays()["mu"][:, 0]) >= 0)
     # The same rows, encoded the same way (ties in x may come in another order).
@@ -136,7 +135,7 @@ def test_extending_encodes_only_the_newcomers_and_keeps_x_order():
     # from_store keeps a submap wider than ±32 m).
     far = {k: v.copy() for k, v in more.items()}
     far["mu"] = far["mu"] + np.array([40.0, 0.0, 0.0], np.float32)
-    wide = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).extended(far)
+    wide = CompactGaussians.from_arrays(first, anchor=anchor, float16=True).replaced(no_rows, none, far)
     assert (
         wide.n == 800 and not wide.float16 and np.abs(wide.to_arrays()["mu"][:, 0].max() - far["mu"][:, 0].max()) < 1e-3
     )
