@@ -187,6 +187,25 @@ def _faces_kernel(bits, open_, last, shifts):
     return faces
 
 
+@nb.njit(cache=True, inline="always")
+def _neighbour(c, d, nx, ny, nz):
+    """Flat index of 6-neighbour ``d`` (-x, +x, -y, +y, -z, +z) of flat voxel ``c`` and the lower of the two
+    (where their face is stored); (-1, -1) off the grid."""
+    syz = ny * nz
+    axis = d // 2
+    step = syz if axis == 0 else (nz if axis == 1 else 1)
+    size = nx if axis == 0 else (ny if axis == 1 else nz)
+    pos = c // syz if axis == 0 else ((c // nz) % ny if axis == 1 else c % nz)
+    if d % 2 == 0:
+        return (-1, -1) if pos == 0 else (c - step, c - step)
+    return (-1, -1) if pos == size - 1 else (c + step, c)
+
+
+@nb.njit(cache=True, inline="always")
+def _face_open(faces, d, lo, ny, nz):
+    return faces[d // 2, lo // (ny * nz), (lo // nz) % ny, lo % nz]
+
+
 @nb.njit(cache=True)
 def _label_components(mask, faces):
     """6-connected components of ``mask`` through passable faces, numbered 1.. in raster order of their first
@@ -197,7 +216,6 @@ def _label_components(mask, faces):
     flat = lab.reshape(n)
     m = mask.reshape(n)
     queue = np.empty(n, dtype=np.int64)
-    syz = ny * nz
     count = 0
     for s in range(n):
         if not m[s] or flat[s]:
@@ -209,21 +227,9 @@ def _label_components(mask, faces):
         while head < tail:
             c = queue[head]
             head += 1
-            x, y, z = c // syz, (c // nz) % ny, c % nz
             for d in range(6):
-                axis = d // 2
-                if d % 2 == 0:
-                    if (axis == 0 and x == 0) or (axis == 1 and y == 0) or (axis == 2 and z == 0):
-                        continue
-                    q = c - (syz if axis == 0 else (nz if axis == 1 else 1))
-                    qx, qy, qz = q // syz, (q // nz) % ny, q % nz
-                    ok = faces[axis, qx, qy, qz]
-                else:
-                    if (axis == 0 and x == nx - 1) or (axis == 1 and y == ny - 1) or (axis == 2 and z == nz - 1):
-                        continue
-                    q = c + (syz if axis == 0 else (nz if axis == 1 else 1))
-                    ok = faces[axis, x, y, z]
-                if ok and m[q] and flat[q] == 0:
+                q, lo = _neighbour(c, d, nx, ny, nz)
+                if q >= 0 and m[q] and flat[q] == 0 and _face_open(faces, d, lo, ny, nz):
                     flat[q] = count
                     queue[tail] = q
                     tail += 1
@@ -245,48 +251,19 @@ def _bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces:
         if flat[i] > 0:
             queue[tail] = i
             tail += 1
-    syz = ny * nz
     while head < tail:
         c = queue[head]
         head += 1
         lab = flat[c]
-        x = c // syz
-        y = (c // nz) % ny
-        z = c % nz
         for d in range(6):
-            if d == 0:
-                if x == 0:
-                    continue
-                q = c - syz
-            elif d == 1:
-                if x == nx - 1:
-                    continue
-                q = c + syz
-            elif d == 2:
-                if y == 0:
-                    continue
-                q = c - nz
-            elif d == 3:
-                if y == ny - 1:
-                    continue
-                q = c + nz
-            elif d == 4:
-                if z == 0:
-                    continue
-                q = c - 1
-            else:
-                if z == nz - 1:
-                    continue
-                q = c + 1
-            if flat[q] == 0 and pas[q]:
-                if use_faces:
-                    # The face between c and q is stored at the lower of the two.
-                    lo = min(c, q)
-                    if not faces[d // 2, lo // syz, (lo // nz) % ny, lo % nz]:
-                        continue
-                flat[q] = lab
-                queue[tail] = q
-                tail += 1
+            q, lo = _neighbour(c, d, nx, ny, nz)
+            if q < 0 or flat[q] != 0 or not pas[q]:
+                continue
+            if use_faces and not _face_open(faces, d, lo, ny, nz):
+                continue
+            flat[q] = lab
+            queue[tail] = q
+            tail += 1
 
 
 def _footprint_areas(lab: np.ndarray, n_lab: int, voxel: float) -> np.ndarray:
@@ -336,13 +313,14 @@ def segment_rooms(
     # One voxel of margin so the walk and the shifts never wrap.
     origin = a_lo // fac - 1
     shape = tuple(int(v) for v in a_hi // fac - origin + 2)
-    bits = _free_bits(free_ijk, min(fac, _MAX_BITS_FACTOR), fac, origin, shape)
+    bit_factor = fac if fac <= _MAX_BITS_FACTOR else 1
+    bits = _free_bits(free_ijk, bit_factor, fac, origin, shape)
     wall = np.zeros(shape, dtype=bool)
     if len(wall_ijk):
         w = wall_ijk // fac - origin
         wall[w[:, 0], w[:, 1], w[:, 2]] = True
     open_ = (bits != 0) & ~wall
-    faces = _passable_faces(bits, open_, fac if fac <= _MAX_BITS_FACTOR else 1)
+    faces = _passable_faces(bits, open_, bit_factor)
 
     core = open_ & (_horizontal_wall_distance(wall) * voxel > 0.5 * door_width)
     lab, n_lab = _label_components(core, faces)
