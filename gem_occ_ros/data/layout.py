@@ -571,7 +571,7 @@ def make_building(seed: int, *, floors: int = 1, rooms_per_side: int | None = No
             per side, drawn from the seed (larger values make longer buildings, for scaling studies).
     """
     if floors not in (1, 2):
-        raise ValueError("floors must be 1 or 2")
+        raise ValueError(f"floors must be 1 or 2, got {floors}")
     if rooms_per_side is not None and not 2 <= rooms_per_side <= MAX_ROOMS_PER_SIDE:
         raise ValueError(f"rooms_per_side must be in 2..{MAX_ROOMS_PER_SIDE}, got {rooms_per_side}")
     rng = np.random.default_rng([seed, 2, floors])

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gem_occ_ros.data.layout import MAX_ROOMS_PER_SIDE, make_building, make_room_scene
+from gem_occ_ros.data.layout import make_building, make_room_scene
 from gem_occ_ros.data.noise import NoiseConfig, apply_depth_noise, apply_label_noise, apply_pose_noise
 from gem_occ_ros.data.render import Renderer, cube_face_rotations, scannet_intrinsics
 from gem_occ_ros.data.scene import Scene
@@ -50,11 +50,10 @@ def make_scene(scene: str, seed: int, *, floors: int = 1, rooms_per_side: int | 
     if scene == "room":
         return make_room_scene(seed)
     if scene == "building":
-        if floors not in (1, 2):
-            raise InputError(f"floors must be 1 or 2, got {floors}")
-        if rooms_per_side is not None and not 2 <= rooms_per_side <= MAX_ROOMS_PER_SIDE:
-            raise InputError(f"rooms per side must be in 2..{MAX_ROOMS_PER_SIDE}, got {rooms_per_side}")
-        return make_building(seed, floors=floors, rooms_per_side=rooms_per_side)
+        try:
+            return make_building(seed, floors=floors, rooms_per_side=rooms_per_side)
+        except ValueError as exc:  # floors or rooms_per_side out of range, named by make_building
+            raise InputError(str(exc)) from exc
     raise InputError(f"scene must be 'room' or 'building', got {scene!r}")
 
 

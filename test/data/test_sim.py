@@ -108,7 +108,7 @@ def test_larger_buildings_have_the_rooms_asked_for_and_keep_the_default_one():
     lo, hi = big.bounds(margin=0.0)
     d_lo, d_hi = default.bounds(margin=0.0)
     assert hi[0] - lo[0] > 1.8 * (d_hi[0] - d_lo[0])
-    with pytest.raises(InputError, match="rooms per side"):
+    with pytest.raises(InputError, match=r"rooms_per_side must be in 2\.\.12, got 13"):
         make_scene("building", 4, rooms_per_side=13)
 
 
