@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numba as nb
 import numpy as np
 
+from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.gaussian_math import quad6
@@ -333,7 +334,14 @@ def query_box(
     shape = box_shape(bbox_min, bbox_max, resolution)
 
     def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: tuple) -> None:
-        accumulate_box_sums(store, lo, fshape, res, cfg, sums)
+        if store.n == 0:
+            return
+        # Only Gaussians centred within one hash cell of the grid reach it (the bound point queries rely on);
+        # the kernel then scans those instead of the whole store in every x-slab. Same rows in the same
+        # order as before minus ones that add nothing: identical sums.
+        hi = lo + np.asarray(fshape) * res
+        rows = np.flatnonzero(in_box(store.mu, lo - cfg.hash_cell, hi + cfg.hash_cell))
+        accumulate_box_sums(store, lo, fshape, res, cfg, sums, idx=rows)
 
     def free_cells(lo: np.ndarray, fshape: tuple[int, int, int], res: float) -> np.ndarray:
         out = np.zeros(int(np.prod(fshape)), bool)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.gaussian_math import precisions
@@ -27,14 +28,6 @@ __all__ = ["COV_SCALE", "MU_STEP", "CompactFree", "CompactGaussians"]
 
 MU_STEP = 1e-3
 COV_SCALE = 1e-4
-
-
-def _in_box(p: np.ndarray, lo, hi) -> np.ndarray:
-    """Rows of (N, 3) ``p`` inside [lo, hi] (per-axis compares: much faster than np.all(axis=1))."""
-    return (
-        (p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])
-        & (p[:, 2] >= lo[2]) & (p[:, 2] <= hi[2])
-    )  # fmt: skip
 
 
 class CompactGaussians:
@@ -125,7 +118,7 @@ class CompactGaussians:
         if self.float16:
             lo = np.floor((np.asarray(lo, float) - self.anchor) / MU_STEP)
             hi = np.ceil((np.asarray(hi, float) - self.anchor) / MU_STEP)
-        return np.flatnonzero(_in_box(mu, lo, hi))
+        return np.flatnonzero(in_box(mu, lo, hi))
 
     def _decode(self, a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = {}

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.arrays import column_minmax, in_box
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
@@ -49,7 +49,7 @@ from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.steps import IntegrateStats, apply_free_space, fuse_observation, lift_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import InputError, MapFormatError
-from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians, _in_box
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
 from gem_occ_ros.hierarchy.segmentation import Segmentation, segment_rooms
 from gem_occ_ros.hierarchy.submap import Submap
@@ -787,7 +787,7 @@ class HierarchicalMemory:
         q_lo, q_hi = np.asarray(lo, float) - m, np.asarray(hi, float) + m
         in_cache = scope in (None, "building", "local") or (isinstance(scope, int) and self._in_cache(scope))
         if in_cache and self.cache.n:
-            inside = _in_box(self.cache.mu, q_lo, q_hi)
+            inside = in_box(self.cache.mu, q_lo, q_hi)
             if isinstance(scope, int) and not isinstance(scope, bool):
                 inside &= self.owner(self.cache.mu) == scope
             if inside.any():
@@ -839,7 +839,7 @@ class HierarchicalMemory:
         sums = point_sums(n, FIELDS["prob"][0][0])
         m = self.hcfg.query_margin
         for store, lo, hi in [(self.cache, None, None)] + [(self._decoded(sm), sm.lo - m, sm.hi + m) for sm in near]:
-            idx = np.arange(n) if lo is None else np.flatnonzero(_in_box(pts, lo, hi))
+            idx = np.arange(n) if lo is None else np.flatnonzero(in_box(pts, lo, hi))
             accumulate_point_sums(store, pts, idx, self.cfg, sums)
         state, label, p_occ, lprob = finish_sums(sums, np.zeros(n, bool), self.cfg.tau_occ)
         return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
@@ -941,7 +941,7 @@ class HierarchicalMemory:
         """Rows of the cache whose centre lies in [lo, hi] (and, for a submap scope, owned by it)."""
         if self.cache.n == 0:
             return np.zeros(0, np.int64)
-        inside = _in_box(self.cache.mu, lo, hi)
+        inside = in_box(self.cache.mu, lo, hi)
         if isinstance(scope, int) and not isinstance(scope, bool):
             rows = np.flatnonzero(inside)
             return rows[self.owner(self.cache.mu[rows]) == scope]

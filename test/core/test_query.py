@@ -67,6 +67,19 @@ def test_box_layout_matches_point_queries():
     np.testing.assert_array_equal(r.label, rp.label)
 
 
+def test_a_box_next_to_a_gaussian_sees_its_tail_as_point_queries_do():
+    # The box starts 1.5 sigma beyond the centre of g0 (x = 0.03..0.2): g0 and g1 lie outside the box, yet both
+    # reach its first cells, which must read as the point queries at those centres do.
+    cfg = CoreConfig()
+    s = _two(cfg)
+    bmin, bmax, res = np.array([0.03, -0.05, -0.05]), np.array([0.2, 0.05, 0.05]), 0.01
+    shape, r = query_box(s, None, bmin, bmax, res, cfg)
+    rp = query_points(s, None, box_centres(bmin, shape, res), cfg)
+    assert r.p_occ.max() > 0.3  # the tails are in the box
+    np.testing.assert_allclose(r.p_occ, rp.p_occ, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(r.label, rp.label)
+
+
 def test_bad_queries_raise_input_error():
     cfg = CoreConfig()
     s = _two(cfg)
