@@ -169,7 +169,7 @@ class CompactGaussians:
         if self.float16:
             splat_compact(
                 self._load(), anchor=self.anchor, mu_step=MU_STEP, cov_scale=COV_SCALE,
-                max_sigma_x=float(self.max_sigma[0]), bbox_min=bbox_min, shape=shape, resolution=resolution,
+                max_sigma=self.max_sigma, bbox_min=bbox_min, shape=shape, resolution=resolution,
                 cutoff=cfg.query_cutoff, sums=sums,
             )  # fmt: skip
             return

@@ -22,6 +22,14 @@ class HierarchyConfig(ConfigSection):
     segment_period: int = param(
         10, "Re-segment the explored space into rooms every n integrated observations", min=1, max=10000
     )
+    segment_min_growth: float = param(
+        0.01,
+        "A period observation re-segments only if the local cache's free space grew by at least this share "
+        "(new voxels / voxels it holds) since the last segmentation: revisiting mapped rooms adds none; "
+        "0 = every period",
+        min=0.0,
+        max=1.0,
+    )
     segment_voxel: float = param(
         0.2,
         "Voxel (m) of the segmentation grid, rounded to a multiple of mapper.free_voxel (coarser = faster)",

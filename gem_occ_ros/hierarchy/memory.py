@@ -102,6 +102,7 @@ class HierarchicalMemory:
         self.region_keys = np.zeros(0, dtype=np.int64)
         self.region_ids = np.zeros(0, dtype=np.int32)
         self.frames = 0
+        self._new_free = 0  # free voxels the cache gained since the last segmentation
         self.current = 0
         self._cursor = 0
         self._next_id = 1
@@ -177,7 +178,9 @@ class HierarchicalMemory:
             sm.last_update_ns = stamp_ns
         ms["cache"] = _lap(t)
 
+        n_free = len(self.free)
         apply_free_space(self.cache, self.free, obs, cfg, st)
+        self._new_free += len(self.free) - n_free
         t = time.perf_counter()
         st.free_updated += self._carve_inactive(glimpsed - touched, obs)
         ms["free_space"] += _lap(t)
@@ -224,7 +227,7 @@ class HierarchicalMemory:
         if self.frames == 1:
             self.resegment()
             reseg = True
-        elif self.frames % self.hcfg.segment_period == 0:
+        elif self.frames % self.hcfg.segment_period == 0 and self._explored_more():
             self._pending = self._segment()
             reseg = True
         self._track_camera(np.asarray(evidences[0].T_world_cam, float)[:3, 3], stamp_ns)
@@ -246,6 +249,11 @@ class HierarchicalMemory:
         ms["total"] = sum(ms.values())
         st.num_gaussians = self.num_gaussians
         return st
+
+    def _explored_more(self) -> bool:
+        """Whether the cache's free space grew by ``segment_min_growth`` since the last segmentation."""
+        share = self.hcfg.segment_min_growth
+        return share <= 0 or (self._new_free > 0 and self._new_free >= share * len(self.free))
 
     def _touched(self, evidences: list[LocalEvidence], batches: list[EvidenceBatch]) -> tuple[set[int], set[int]]:
         """(touched, glimpsed): submaps the frame's evidence falls in enough to page them in (hits, points
@@ -530,7 +538,9 @@ class HierarchicalMemory:
         self._apply_segmentation(self._segment())
 
     def _segment(self) -> Segmentation | None:
-        """The room segmentation of the current evidence (first half of :meth:`resegment`, changes nothing)."""
+        """The room segmentation of the current evidence (first half of :meth:`resegment`, changes nothing
+        but the count of free voxels new since the last one)."""
+        self._new_free = 0
         mc = self.cfg.free_min_count
         fa = self.free.arrays()
         frees = [unpack_keys(fa["keys"][fa["counts"] >= mc])]

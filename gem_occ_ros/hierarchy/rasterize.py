@@ -37,12 +37,19 @@ def _first_at_least(qx, v):
 
 
 @nb.njit(cache=True, parallel=True)
-def _splat_compact(q, cov_h, lo_h, prob8, half, anchor, mu_step, cov_scale, max_ex, bmin, res, i_first, i_last, ny,
+def _splat_compact(q, cov_h, lo_h, prob8, half, anchor, mu_step, cov_scale, max_ext, bmin, res, i_first, i_last, ny,
                    nz, cutoff, n_slabs, logp, wsum, sem):  # fmt: skip
     cutoff2 = cutoff * cutoff
     n_c = prob8.shape[1]
     slab = (i_last - i_first + n_slabs - 1) // n_slabs
     qx = q[:, 0]
+    max_ex = max_ext[0]
+    # y and z centre ranges (int16 steps) that can reach the grid: a Gaussian beside the box in y or z is
+    # skipped before it is decoded (a submap's x-range often spans storeys and other rows of rooms).
+    y_lo = int(np.floor((bmin[1] + 0.5 * res - max_ext[1] - anchor[1]) / mu_step)) - 1
+    y_hi = int(np.ceil((bmin[1] + (ny - 0.5) * res + max_ext[1] - anchor[1]) / mu_step)) + 1
+    z_lo = int(np.floor((bmin[2] + 0.5 * res - max_ext[2] - anchor[2]) / mu_step)) - 1
+    z_hi = int(np.ceil((bmin[2] + (nz - 0.5) * res + max_ext[2] - anchor[2]) / mu_step)) + 1
     for t in nb.prange(n_slabs):
         i_lo = i_first + t * slab
         i_hi = min(i_last, i_lo + slab)
@@ -55,6 +62,9 @@ def _splat_compact(q, cov_h, lo_h, prob8, half, anchor, mu_step, cov_scale, max_
         s_hi = int(np.ceil(x1)) + 1
         prob = np.empty(n_c, dtype=np.float32)
         while g < q.shape[0] and qx[g] <= s_hi:
+            if q[g, 1] < y_lo or q[g, 1] > y_hi or q[g, 2] < z_lo or q[g, 2] > z_hi:
+                g += 1
+                continue
             # Decoded as CompactGaussians.to_arrays decodes (float32 fields), then promoted as a store's are.
             mx = np.float32(np.float64(q[g, 0]) * mu_step + anchor[0])
             my = np.float32(np.float64(q[g, 1]) * mu_step + anchor[1])
@@ -86,7 +96,7 @@ def splat_compact(
     anchor: np.ndarray,
     mu_step: float,
     cov_scale: float,
-    max_sigma_x: float,
+    max_sigma: np.ndarray,
     bbox_min: np.ndarray,
     shape: tuple[int, int, int],
     resolution: float,
@@ -100,7 +110,7 @@ def splat_compact(
         anchor: (3,) origin of the centres (m).
         mu_step: Metres per centre step.
         cov_scale: m^2 per covariance unit.
-        max_sigma_x: Largest x standard deviation among them (m), bounds the slab search.
+        max_sigma: (3,) largest standard deviation per axis among them (m), bounds the search.
         bbox_min: (3,) minimum corner of the grid.
         shape: Its shape.
         resolution: Cell size (m).
@@ -113,7 +123,8 @@ def splat_compact(
     nx, ny, nz = shape
     bmin = np.asarray(bbox_min, np.float64).reshape(3)
     anchor = np.asarray(anchor, np.float64).reshape(3)
-    max_ex = float(cutoff * max_sigma_x)
+    max_ext = cutoff * np.asarray(max_sigma, np.float64).reshape(3)
+    max_ex = float(max_ext[0])
     # Centres are sorted by x: the first and last bound the x cells these Gaussians reach, and the slabs
     # split only those (a submap meeting a corner of the box still keeps every thread busy).
     x0 = float(q[0, 0]) * mu_step + anchor[0] - max_ex
@@ -123,6 +134,6 @@ def splat_compact(
         return
     _splat_compact(
         q, arrays["cov"].view(np.uint16), arrays["logodds"].view(np.uint16), arrays["prob"], HALF_TO_FLOAT32,
-        anchor, float(mu_step), np.float32(cov_scale), max_ex, bmin, float(resolution), first, last, ny, nz,
+        anchor, float(mu_step), np.float32(cov_scale), max_ext, bmin, float(resolution), first, last, ny, nz,
         float(cutoff), splat_slabs(last - first), *sums,
     )  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from gem_occ_ros.core.spatial_hash import pack_keys
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 from gem_occ_ros.labels import STATE_OCCUPIED, STATE_UNKNOWN
-from hierarchy.conftest import run, sample_points
+from hierarchy.conftest import run, sample_points, small_config
 
 
 def _centre(room) -> np.ndarray:
@@ -315,3 +316,21 @@ def test_a_glimpse_is_fused_into_the_inactive_submap_in_place():
     grown = sm.gaussians.to_arrays()["mu"]
     assert sm.gaussians.n > 1.2 * n0 and grown[:, 0].max() > room.mu[:, 0].max() + 1.0
     assert sm.num_gaussians == sm.gaussians.n and sm.hi[0] >= grown[:, 0].max()
+
+
+def test_revisiting_mapped_space_skips_the_resegmentation_exploring_does_not(loop_evidence):
+    # Segmentation costs the most of an observation's hierarchy work; seeing mapped space again adds no free
+    # voxels and must not pay it, while new space must still be segmented on the next period.
+    evs, back = loop_evidence
+    stay = [dataclasses.replace(evs[back - 1], stamp=evs[back - 1].stamp + 0.1 * (i + 1)) for i in range(12)]
+    # The first period of standing still may still segment what the last frames before it added.
+    mem = run(HierarchicalMemory(small_config()), evs[:back] + stay[:5])
+    seg = mem.seg
+    run(mem, stay[5:])
+    assert mem.seg is seg, "standing still re-segmented the map"
+    run(mem, evs[back:])
+    assert mem.seg is not seg, "new space was never segmented"
+    every = run(HierarchicalMemory(small_config(segment_min_growth=0.0)), evs[:back] + stay[:5])
+    seg = every.seg
+    run(every, stay[5:])
+    assert every.seg is not seg, "segment_min_growth 0 must re-segment every period"
