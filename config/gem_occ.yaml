@@ -64,7 +64,7 @@ gem_occ:
     hierarchy:                     # local cache, room submaps, building graph; see docs/hierarchy.md
       enabled: true                # false = one flat Gaussian store (to measure the difference)
       segment_period: 10           # observations between room re-segmentations
-      segment_min_growth: 0.01     # ...only if the cache's free space grew by this share since the last (0 = always)
+      segment_min_growth: 0.0      # ...only if the cache's free space grew by this share since the last (0 = always)
       segment_voxel: 0.2           # m: segmentation grid voxel (multiple of mapper.free_voxel)
       door_width: 1.1              # m: openings narrower than this separate rooms
       min_room_area: 1.0           # m^2: smaller room cores are absorbed

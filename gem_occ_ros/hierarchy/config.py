@@ -23,10 +23,10 @@ class HierarchyConfig(ConfigSection):
         10, "Re-segment the explored space into rooms every n integrated observations", min=1, max=10000
     )
     segment_min_growth: float = param(
-        0.01,
+        0.0,
         "A period observation re-segments only if the local cache's free space grew by at least this share "
-        "(new voxels / voxels it holds) since the last segmentation: revisiting mapped rooms adds none; "
-        "0 = every period",
+        "(new voxels / voxels it holds) since the last segmentation: revisiting mapped rooms adds none "
+        "(0.01: -8 % integrate time on a 27-room building, see docs/hierarchy.md); 0 = every period",
         min=0.0,
         max=1.0,
     )
@@ -89,9 +89,9 @@ class HierarchyConfig(ConfigSection):
     compact_on_deactivate: bool = param(True, "Run merge / prune over a submap when it leaves the cache")
     compact_merge_scale: float = param(
         0.5,
-        "The merge pass on deactivation uses mapper.merge_radius and merge_mahalanobis times this (1 = the flat "
-        "memory's merge, run over the whole submap at every deactivation: fewer Gaussians, faster queries, but "
-        "a room left and re-entered often is coarsened again each time)",
+        "The merge pass on deactivation (over the Gaussians changed since the submap's last one) uses "
+        "mapper.merge_radius and merge_mahalanobis times this (1 = the flat memory's merge: 4-13 % less "
+        "memory and local queries at parity with flat, but up to 1.5 IoU points below it, docs/hierarchy.md)",
         min=0.0,
         max=1.0,
     )

@@ -324,13 +324,13 @@ def test_revisiting_mapped_space_skips_the_resegmentation_exploring_does_not(loo
     evs, back = loop_evidence
     stay = [dataclasses.replace(evs[back - 1], stamp=evs[back - 1].stamp + 0.1 * (i + 1)) for i in range(12)]
     # The first period of standing still may still segment what the last frames before it added.
-    mem = run(HierarchicalMemory(small_config()), evs[:back] + stay[:5])
+    mem = run(HierarchicalMemory(small_config(segment_min_growth=0.01)), evs[:back] + stay[:5])
     seg = mem.seg
     run(mem, stay[5:])
     assert mem.seg is seg, "standing still re-segmented the map"
     run(mem, evs[back:])
     assert mem.seg is not seg, "new space was never segmented"
-    every = run(HierarchicalMemory(small_config(segment_min_growth=0.0)), evs[:back] + stay[:5])
+    every = run(HierarchicalMemory(small_config()), evs[:back] + stay[:5])
     seg = every.seg
     run(every, stay[5:])
-    assert every.seg is not seg, "segment_min_growth 0 must re-segment every period"
+    assert every.seg is not seg, "segment_min_growth 0 (the default) must re-segment every period"
