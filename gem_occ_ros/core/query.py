@@ -37,6 +37,7 @@ __all__ = [
     "accumulate_point_sums",
     "box_centres",
     "box_sums",
+    "centre_reach",
     "check_points",
     "finish_box_sums",
     "finish_sums",
@@ -78,6 +79,13 @@ def _accumulate_kernel(pts, idx, mu, prec, pi, prob, keys, heads, nxt, inv_cell,
                             for c in range(n_c):
                                 sem[i, c] += k * prob[g, c]
                         g = nxt[g]
+
+
+def centre_reach(cfg: CoreConfig) -> float:
+    """How far (m, per axis) a Gaussian's cutoff box can reach past its centre: its rms axis <= max_sigma bounds
+    its longest axis by sqrt(3) max_sigma, and config keeps query_cutoff * max_sigma <= hash_cell, so two hash
+    cells bound it (coarsened submaps included). Dense queries select Gaussians by centre with it."""
+    return 2.0 * cfg.hash_cell
 
 
 def point_sums(n: int, n_classes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -336,11 +344,11 @@ def query_box(
     def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: tuple) -> None:
         if store.n == 0:
             return
-        # Only Gaussians centred within one hash cell of the grid reach it (the bound point queries rely on);
-        # the kernel then scans those instead of the whole store in every x-slab. Same rows in the same
-        # order as before minus ones that add nothing: identical sums.
+        # The kernel scans the Gaussians that can reach the grid instead of the whole store in every x-slab:
+        # the same rows in the same order minus ones that add nothing.
         hi = lo + np.asarray(fshape) * res
-        rows = np.flatnonzero(in_box(store.mu, lo - cfg.hash_cell, hi + cfg.hash_cell))
+        reach = centre_reach(cfg)
+        rows = np.flatnonzero(in_box(store.mu, lo - reach, hi + reach))
         accumulate_box_sums(store, lo, fshape, res, cfg, sums, idx=rows)
 
     def free_cells(lo: np.ndarray, fshape: tuple[int, int, int], res: float) -> np.ndarray:

@@ -39,6 +39,7 @@ from gem_occ_ros.core.query import (
     accumulate_box_sums,
     accumulate_point_sums,
     box_shape,
+    centre_reach,
     check_points,
     finish_sums,
     point_sums,
@@ -920,7 +921,8 @@ class HierarchicalMemory:
             c_lo = bmin + a * res
             c_hi = bmin + b * res
             cshape = tuple(int(v) for v in b - a)
-            rows = self._cache_rows(c_lo - m, c_hi + m, scope) if local else None
+            reach = max(m, centre_reach(self.cfg))
+            rows = self._cache_rows(c_lo - reach, c_hi + reach, scope) if local else None
             subs = [sm for sm in inactive if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=m)]
             frees = [sm.free for sm in inactive if sm.free is not None and sm.touches(c_lo, c_hi, margin=m)]
             with_active_free = local and len(self.free) and _meets(self._free_lo, self._free_hi, c_lo, c_hi)

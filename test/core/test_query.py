@@ -80,6 +80,24 @@ def test_a_box_next_to_a_gaussian_sees_its_tail_as_point_queries_do():
     np.testing.assert_array_equal(r.label, rp.label)
 
 
+def test_a_box_sees_the_far_tail_of_a_wide_flat_gaussian_centred_beyond_one_hash_cell():
+    # A surface Gaussian within the rms bound (0.04 m along the surface, 0.005 m across: rms 0.033) reaches
+    # 3 sigma = 0.12 m, past one 0.1 m hash cell: centred 0.11 m before the box, it still adds to the box's
+    # first cells, by the formula.
+    cfg = CoreConfig()
+    s = GaussianStore(cfg.hash_cell)
+    s.append(
+        mu=np.array([[-0.11, 0.0, 0.0]]),
+        cov=np.array([[0.04**2, 0, 0, 0.04**2, 0, 0.005**2]]),
+        logodds=[0.0],
+        prob=one_hot(3)[None],
+    )
+    shape, r = query_box(s, None, np.array([0.0, -0.005, -0.005]), np.array([0.05, 0.005, 0.005]), 0.01, cfg)
+    assert shape == (5, 1, 1)
+    expected = 0.5 * math.exp(-0.5 * (0.115 / 0.04) ** 2)  # pi = 0.5 at the first cell centre (x = 0.005)
+    assert r.p_occ[0] == pytest.approx(expected, rel=1e-4)
+
+
 def test_bad_queries_raise_input_error():
     cfg = CoreConfig()
     s = _two(cfg)
