@@ -6,9 +6,11 @@ Gaussians contribute within ``query_cutoff`` sigmas (their 3-sigma support by de
 P_occ > tau_occ, else FREE where the free cache says so, else UNKNOWN; label = argmax P_sem + 1 where
 OCCUPIED (0 otherwise); label_prob = max P_sem.
 
-Point queries visit the 27 hash cells around each point (config guarantees every contributing Gaussian is
-within one cell). Dense boxes splat each Gaussian into the cells of its cutoff box instead, in x-slabs per
-thread so every cell sums its Gaussians in index order (deterministic). Both accumulate log(1 - pi kappa).
+Point queries visit the 27 hash cells around each point: config keeps query_cutoff * max_sigma <= hash_cell, so
+that is every contributing Gaussian whose longest axis is within the rms bound; the far tail of a wider, flat
+one can be missed (p_occ within 0.004 of the dense answer on saved maps). Dense boxes splat every Gaussian
+that reaches them (``centre_reach``) into the cells of its cutoff box, in x-slabs per thread so every cell
+sums its Gaussians in index order (deterministic). Both accumulate log(1 - pi kappa).
 """
 
 from __future__ import annotations
