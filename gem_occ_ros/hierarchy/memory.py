@@ -435,11 +435,16 @@ class HierarchicalMemory:
         fa = self.free.arrays()
         if len(fa["keys"]) == 0:
             return
-        own = self.owner((unpack_keys(fa["keys"]) + 0.5) * self.free.voxel)
-        ids = [int(i) for i in np.unique(own) if i in self.submaps and not self.submaps[int(i)].active]
+        voxels = unpack_keys(fa["keys"])
+        own = self.owner((voxels + 0.5) * self.free.voxel)
+        # Owner ids are small integers: a count and a flag table instead of sorting 1e5 voxels (unique, isin).
+        present = np.flatnonzero(np.bincount(own))
+        ids = [int(i) for i in present if i in self.submaps and not self.submaps[int(i)].active]
         if not ids:
             return
-        out = np.isin(own, ids)
+        filed = np.zeros(int(present[-1]) + 1, dtype=bool)
+        filed[ids] = True
+        out = filed[own]
         for o in ids:
             sm = self.submaps[o]
             sel = own == o
@@ -460,11 +465,12 @@ class HierarchicalMemory:
             sm.hi = np.maximum(sm.hi, (i_hi + 1) * self.free.voxel)
         keep = ~out
         self.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=self.free.voxel)
-        self._reset_free_bounds(fa["keys"][keep])
+        self._reset_free_bounds(voxels[keep])
 
-    def _reset_free_bounds(self, keys: np.ndarray) -> None:
-        if len(keys):
-            lo, hi = column_minmax(unpack_keys(keys))
+    def _reset_free_bounds(self, ijk: np.ndarray) -> None:
+        """Bounds of the active free cache from its voxel indices (M, 3)."""
+        if len(ijk):
+            lo, hi = column_minmax(ijk)
             self._free_lo = lo * self.free.voxel
             self._free_hi = (hi + 1) * self.free.voxel
         else:
@@ -1074,7 +1080,7 @@ class HierarchicalMemory:
         mem = cls(config)
         mem.cache = store.copy()
         mem.free = FreeSpaceCache.from_arrays(free.arrays(), voxel=mem.cfg.free_voxel)
-        mem._reset_free_bounds(mem.free.arrays()["keys"])
+        mem._reset_free_bounds(unpack_keys(mem.free.arrays()["keys"]))
         mem.resegment()
         return mem
 
@@ -1089,7 +1095,7 @@ class HierarchicalMemory:
             mem.free = FreeSpaceCache.from_arrays(
                 {k: arrays[f"hier_f_{k}"] for k in ("keys", "counts", "masks")}, voxel=mem.cfg.free_voxel
             )
-            mem._reset_free_bounds(arrays["hier_f_keys"])
+            mem._reset_free_bounds(unpack_keys(arrays["hier_f_keys"]))
             for d in header["submaps"]:
                 sid = int(d["id"])
                 sm = Submap(
