@@ -886,7 +886,7 @@ class HierarchicalMemory:
                     continue
                 if sm.touches(lo, hi, margin=self.hcfg.query_margin):
                     m = self.hcfg.query_margin
-                    near = np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)
+                    near = in_box(pts, sm.lo - m, sm.hi + m)
                     if near.any():
                         free[near] |= sm.free.is_free(pts[near], min_count=mc)
         occ = r.state == STATE_OCCUPIED
@@ -897,7 +897,7 @@ class HierarchicalMemory:
         m = self.hcfg.query_margin
         if not sm.touches(*column_minmax(pts), margin=m):
             return False
-        return bool(np.any(np.all((pts >= sm.lo - m) & (pts <= sm.hi + m), axis=1)))
+        return bool(np.any(in_box(pts, sm.lo - m, sm.hi + m)))
 
     def iter_box(
         self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, scope: Scope = None
@@ -923,11 +923,11 @@ class HierarchicalMemory:
             if scope != "local" and (not isinstance(scope, int) or isinstance(scope, bool) or sid == scope)
         ]
         n_classes = FIELDS["prob"][0][0]
+        reach = max(m, centre_reach(self.cfg))  # of cache rows, selected by centre
         for a, b in self._tiles(bmin, shape, res, self._chunks(scope)):
             c_lo = bmin + a * res
             c_hi = bmin + b * res
             cshape = tuple(int(v) for v in b - a)
-            reach = max(m, centre_reach(self.cfg))
             rows = self._cache_rows(c_lo - reach, c_hi + reach, scope) if local else None
             subs = [sm for sm in inactive if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=m)]
             frees = [sm.free for sm in inactive if sm.free is not None and sm.touches(c_lo, c_hi, margin=m)]
@@ -1079,8 +1079,9 @@ class HierarchicalMemory:
         """A hierarchy built from a flat map (its Gaussians and free space), segmented into rooms now."""
         mem = cls(config)
         mem.cache = store.copy()
-        mem.free = FreeSpaceCache.from_arrays(free.arrays(), voxel=mem.cfg.free_voxel)
-        mem._reset_free_bounds(unpack_keys(mem.free.arrays()["keys"]))
+        fa = free.arrays()
+        mem.free = FreeSpaceCache.from_arrays(fa, voxel=mem.cfg.free_voxel)
+        mem._reset_free_bounds(unpack_keys(fa["keys"]))
         mem.resegment()
         return mem
 
