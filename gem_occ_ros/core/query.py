@@ -344,8 +344,6 @@ def query_box(
     shape = box_shape(bbox_min, bbox_max, resolution)
 
     def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: tuple) -> None:
-        if store.n == 0:
-            return
         # The kernel scans the Gaussians that can reach the grid instead of the whole store in every x-slab:
         # the same rows in the same order minus ones that add nothing.
         hi = lo + np.asarray(fshape) * res
