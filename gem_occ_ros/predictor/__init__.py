@@ -13,11 +13,11 @@ from __future__ import annotations
 
 # gem_occ_ros.config imports every section at its end; loading it first keeps that cycle one-way.
 import gem_occ_ros.config  # noqa: F401
-from gem_occ_ros.predictor.base import LocalPredictor, labels_to_evidence
+from gem_occ_ros.predictor.base import LocalPredictor, Predictor, labels_to_evidence
 from gem_occ_ros.predictor.config import PredictorConfig
 from gem_occ_ros.predictor.oracle import OraclePredictor
 
-__all__ = ["LocalPredictor", "OraclePredictor", "PredictorConfig", "get_predictor", "labels_to_evidence"]
+__all__ = ["LocalPredictor", "OraclePredictor", "Predictor", "PredictorConfig", "get_predictor", "labels_to_evidence"]
 
 
 def get_predictor(cfg: PredictorConfig | None = None) -> LocalPredictor:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -10,7 +11,20 @@ from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import NUM_CLASSES
 from gem_occ_ros.types import LocalEvidence, Observation
 
-__all__ = ["LocalPredictor", "labels_to_evidence"]
+__all__ = ["LocalPredictor", "Predictor", "labels_to_evidence"]
+
+
+@runtime_checkable
+class Predictor(Protocol):
+    """What a Mapper needs of a predictor: one posed observation in, evidence on its pixel grid out.
+
+    Every ``LocalPredictor`` is one; so is any object with a matching ``predict`` (a test stub, a
+    predictor from another package), without subclassing.
+    """
+
+    def predict(self, obs: Observation) -> LocalEvidence:
+        """Evidence for one observation; raises InputError when the observation does not fit."""
+        ...
 
 
 class LocalPredictor(abc.ABC):
