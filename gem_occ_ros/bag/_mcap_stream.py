@@ -5,17 +5,14 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
+from gem_occ_ros.bag.records import BagMessage, TopicInfo
 from gem_occ_ros.bag.typestore import normalize_msgtype
 from gem_occ_ros.errors import DataError
-
-if TYPE_CHECKING:
-    from gem_occ_ros.bag.reader import BagMessage, TopicInfo
 
 __all__ = ["McapStreamFile"]
 
@@ -26,8 +23,6 @@ class McapStreamFile:
     """An MCAP file read without its index. A first pass finds the channels and where the readable data ends."""
 
     def __init__(self, path: Path) -> None:
-        from gem_occ_ros.bag.reader import TopicInfo
-
         self.path = path
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
@@ -66,8 +61,6 @@ class McapStreamFile:
 
     def messages(self, topics: Collection[str] | None) -> Iterator[BagMessage]:
         """Messages in file order; after the last complete record, DataError if the file is damaged."""
-        from gem_occ_ros.bag.reader import BagMessage
-
         n = 0
         try:
             for rec in self._records():

@@ -5,13 +5,10 @@ from __future__ import annotations
 import sqlite3
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+from gem_occ_ros.bag.records import BagMessage, TopicInfo
 from gem_occ_ros.bag.typestore import normalize_msgtype
 from gem_occ_ros.errors import DataError
-
-if TYPE_CHECKING:
-    from gem_occ_ros.bag.reader import BagMessage, TopicInfo
 
 __all__ = ["SqliteScanFile"]
 
@@ -20,8 +17,6 @@ class SqliteScanFile:
     """A rosbag2 sqlite3 file whose index or statistics cannot be read: rows come in storage (rowid) order."""
 
     def __init__(self, path: Path) -> None:
-        from gem_occ_ros.bag.reader import TopicInfo
-
         self.path = path
         try:
             self.db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro&immutable=1", uri=True)
@@ -36,8 +31,6 @@ class SqliteScanFile:
 
     def messages(self, topics: Collection[str] | None) -> Iterator[BagMessage]:
         """Rows until the first unreadable page; then DataError."""
-        from gem_occ_ros.bag.reader import BagMessage
-
         n = 0
         try:
             for topic_id, timestamp, data in self.db.execute("SELECT topic_id, timestamp, data FROM messages"):

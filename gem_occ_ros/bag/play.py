@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from gem_occ_ros.bag.reader import BagReader, TopicInfo
+from gem_occ_ros.bag.reader import BagReader
+from gem_occ_ros.bag.records import TopicInfo
 from gem_occ_ros.errors import DataError
 
 _MATCH_GRACE_S = 0.5

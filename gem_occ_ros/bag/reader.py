@@ -28,6 +28,7 @@ from rosbags.rosbag2 import ReaderError
 
 from gem_occ_ros.bag._mcap_stream import McapStreamFile
 from gem_occ_ros.bag._sqlite_scan import SqliteScanFile
+from gem_occ_ros.bag.records import BagMessage, TopicInfo
 from gem_occ_ros.bag.typestore import BagTypes, normalize_msgtype, parse_definition
 from gem_occ_ros.errors import DataError
 
@@ -35,38 +36,6 @@ __all__ = ["STORAGE_SUFFIXES", "BagMessage", "BagReader", "TopicInfo", "find_bag
 
 STORAGE_SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}
 _LOG = logging.getLogger("gem_occ_ros.bag")
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of a bag.
-
-    Attributes:
-        name: Topic name.
-        msgtype: Message type, normalized to ``pkg/msg/Name``.
-        count: Messages stored (from the bag's index; None when the file gives no count).
-        serialization_format: ``cdr`` for ROS 2; other formats are skipped.
-        definition: Message definition the bag carries ('' when none), in ``definition_format`` (msg or idl).
-        offered_qos: rosbags ``Qos`` profiles the recorder saw (may be empty).
-    """
-
-    name: str
-    msgtype: str
-    count: int | None
-    serialization_format: str = "cdr"
-    definition: str = ""
-    definition_format: str = ""
-    offered_qos: tuple[Any, ...] = ()
-
-
-@dataclass(frozen=True)
-class BagMessage:
-    """One serialized message: topic, type, receive timestamp (ns) and CDR bytes."""
-
-    topic: str
-    msgtype: str
-    timestamp: int
-    data: bytes | memoryview
 
 
 def _natural_key(path: Path) -> tuple[Any, ...]:

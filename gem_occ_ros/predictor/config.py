@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gem_occ_ros.config import ConfigSection, param
+from gem_occ_ros.config_section import ConfigSection, param
 from gem_occ_ros.errors import ConfigError
 from gem_occ_ros.labels import NUM_CLASSES
 
