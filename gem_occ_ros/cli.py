@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Protocol, cast
 
 from gem_occ_ros.errors import GemOccError
 
@@ -26,7 +27,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("gem_occ_ros.predictor.cli_train", "Train the local predictor on HIOcc sequences"),
     "view": ("gem_occ_ros.viz.cli_view", "Render a saved map to a PNG"),
     "eval predictor": ("gem_occ_ros.predictor.cli_eval", "Held-out quality of the local predictor"),
-    "eval map": ("gem_occ_ros.evaluation.cli_eval_map", "Map quality against ground truth"),
     "bench core": ("gem_occ_ros.bench.core", "Speed and memory of the memory core vs OctoMap"),
     "bench predictor": ("gem_occ_ros.bench.predictor", "Speed of the local predictor"),
     "bench node": ("gem_occ_ros.bench.node", "End-to-end node rate over ROS 2"),
@@ -34,24 +34,32 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _available() -> dict[str, object]:
-    mods = {}
+class _Command(Protocol):
+    """What a command module exposes."""
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def main(self, args: argparse.Namespace) -> int: ...
+
+
+def _modules() -> dict[str, _Command]:
+    """Every registered command's module; a registration whose module cannot be imported is an error."""
+    mods: dict[str, _Command] = {}
     for name, (module, _help) in COMMANDS.items():
         try:
-            mods[name] = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            # Only a command whose own module is absent is left out; a broken import inside it is a bug.
-            if exc.name is None or not module.startswith(exc.name):
-                raise
+            mod = importlib.import_module(module)
+        except ImportError as exc:
+            raise ImportError(f"gem-occ {name}: its module {module} cannot be imported: {exc}") from exc
+        mods[name] = cast(_Command, mod)
     return mods
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every available sub-command."""
+    """The argument parser with every registered sub-command (ImportError if a command's module is missing)."""
     parser = argparse.ArgumentParser(prog="gem-occ", description="GEM-Occ semantic occupancy mapping")
     top = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     groups: dict[str, argparse._SubParsersAction] = {}
-    for name, module in _available().items():
+    for name, module in _modules().items():
         help_text = COMMANDS[name][1]
         if " " in name:
             group, sub = name.split(" ", 1)
@@ -61,8 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
             p = groups[group].add_parser(sub, help=help_text, description=help_text)
         else:
             p = top.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)  # type: ignore[attr-defined]
-        p.set_defaults(_main=module.main)  # type: ignore[attr-defined]
+        module.add_arguments(p)
+        p.set_defaults(_main=module.main)
     return parser
 
 
