@@ -28,12 +28,27 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gem_occ_ros.errors import GemOccError
+from gem_occ_ros.units import NS_PER_S
 
-__all__ = ["OPTIONAL_STREAMS", "STREAMS", "CameraFrame", "StampSynchronizer", "SyncedGroup"]
+__all__ = [
+    "INPUT_ORDER",
+    "OPTIONAL_STREAMS",
+    "PUBLISH_ORDER",
+    "STREAMS",
+    "CameraFrame",
+    "StampSynchronizer",
+    "SyncedGroup",
+]
 
 STREAMS = ("image", "camera_info", "pose", "depth", "semantic")
+"""The per-camera input streams, named as the node's topics ``<cam>/<stream>``."""
 OPTIONAL_STREAMS = ("depth", "semantic")
-_NS = 1_000_000_000
+"""The streams a frame goes on without (after ``optional_timeout``)."""
+INPUT_ORDER = (*(s for s in STREAMS if s != "pose"), "pose")
+"""STREAMS with pose last (the stream that ``pose_source: tf`` leaves out): the order of the replay's topic flags,
+its topic routes and the node's subscriptions."""
+PUBLISH_ORDER = (*STREAMS[1:], "image")
+"""STREAMS with the image last, so that a frame's other messages are sent before the image that completes it."""
 _MAX_BUFFER = 1000  # per stream: bounds memory if one stream runs without images
 
 
@@ -132,10 +147,10 @@ class StampSynchronizer:
         if not cameras:
             raise ValueError("StampSynchronizer: needs at least one camera")
         self.cameras = list(cameras)
-        self._slop = round(slop * _NS)
-        self._timeout = round(timeout * _NS)
-        self._opt_timeout = round(optional_timeout * _NS)
-        self._idle = round(idle_timeout * _NS)
+        self._slop = round(slop * NS_PER_S)
+        self._timeout = round(timeout * NS_PER_S)
+        self._opt_timeout = round(optional_timeout * NS_PER_S)
+        self._idle = round(idle_timeout * NS_PER_S)
         self._timeout_s, self._opt_timeout_s = timeout, optional_timeout
         self._camera_info_latest = camera_info_latest
         self._max_pending = max_pending
@@ -240,7 +255,7 @@ class StampSynchronizer:
         stamps = [q.stamp for q in cam.pending]
         i = bisect.bisect_left(stamps, p.stamp)
         if i < len(stamps) and stamps[i] == p.stamp:
-            self._drop("duplicate", camera, f"a second image with stamp {p.stamp / _NS:.6f} s")
+            self._drop("duplicate", camera, f"a second image with stamp {p.stamp / NS_PER_S:.6f} s")
             return
         cam.pending.insert(i, p)
         if len(cam.pending) > self._max_pending:
@@ -248,7 +263,7 @@ class StampSynchronizer:
             self._drop(
                 "sync_overflow",
                 camera,
-                f"more than {self._max_pending} images waiting; dropped {old.stamp / _NS:.6f} s",
+                f"more than {self._max_pending} images waiting; dropped {old.stamp / NS_PER_S:.6f} s",
             )
 
     def _timed_out(self, stamp: int, wall: float | None, now: float | None, limit: int, limit_s: float) -> bool:
@@ -284,7 +299,7 @@ class StampSynchronizer:
         opt_out = final or self._timed_out(p.stamp, p.wall, now, self._opt_timeout, self._opt_timeout_s)
         used: list[_Msg] = []
         wait = False
-        t_s = f"{p.stamp / _NS:.6f} s"
+        t_s = f"{p.stamp / NS_PER_S:.6f} s"
 
         # camera_info (required; the newest one serves when none matches and that is allowed)
         buf = cam.buffers["camera_info"]
@@ -299,7 +314,7 @@ class StampSynchronizer:
             info = buf[-1].msg
             buf[-1].used = True
         elif settled:
-            return ("no_camera_info", f"no camera_info within {self._slop / _NS:g} s of the image at {t_s}")
+            return ("no_camera_info", f"no camera_info within {self._slop / NS_PER_S:g} s of the image at {t_s}")
         else:
             wait = True
 
@@ -318,7 +333,7 @@ class StampSynchronizer:
                 pose = m.msg
                 used.append(m)
             elif settled:
-                return ("no_pose", f"no pose within {self._slop / _NS:g} s of the image at {t_s}")
+                return ("no_pose", f"no pose within {self._slop / NS_PER_S:g} s of the image at {t_s}")
             else:
                 wait = True
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gem_occ_ros.errors import InputError
+from gem_occ_ros.units import NS_PER_S
 
 __all__ = [
     "ConnectivityError",
@@ -25,8 +26,6 @@ __all__ = [
     "matrix_from_tq",
     "quat_slerp",
 ]
-
-_NS = 1_000_000_000
 
 
 class TransformError(InputError):
@@ -87,7 +86,7 @@ class _Edge:
 
 
 def _fmt(ns: int) -> str:
-    return f"{ns / _NS:.3f} s"
+    return f"{ns / NS_PER_S:.3f} s"
 
 
 class TransformBuffer:
@@ -99,8 +98,8 @@ class TransformBuffer:
     """
 
     def __init__(self, *, cache_time: float = 10.0, tolerance: float = 0.0) -> None:
-        self._cache_ns = int(cache_time * _NS)
-        self._tol_ns = int(tolerance * _NS)
+        self._cache_ns = int(cache_time * NS_PER_S)
+        self._tol_ns = int(tolerance * NS_PER_S)
         self._edges: dict[str, _Edge] = {}
 
     # ------------------------------------------------------------------ input
@@ -235,7 +234,7 @@ class TransformBuffer:
                 return matrix_from_tq(*edge.samples[-1])
             raise ExtrapolationError(
                 f"{what} at {_fmt(stamp_ns)} is not yet available: newest is {_fmt(last)}, "
-                f"{(stamp_ns - last) / _NS:.3f} s behind",
+                f"{(stamp_ns - last) / NS_PER_S:.3f} s behind",
                 future=True,
             )
         if stamp_ns < first:
@@ -243,7 +242,7 @@ class TransformBuffer:
                 return matrix_from_tq(*edge.samples[0])
             raise ExtrapolationError(
                 f"{what} at {_fmt(stamp_ns)} is too old: oldest kept is {_fmt(first)} "
-                f"({(first - stamp_ns) / _NS:.3f} s later; history {self._cache_ns / _NS:g} s)",
+                f"({(first - stamp_ns) / NS_PER_S:.3f} s later; history {self._cache_ns / NS_PER_S:g} s)",
                 future=False,
             )
         i = bisect.bisect_left(stamps, stamp_ns)

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from gem_occ_ros.units import NS_PER_S
 from msg_adapters._msg import guard, related, resolve, ros_type_name
 from msg_adapters.errors import AdapterError
 
@@ -17,7 +18,6 @@ __all__ = ["StampLike", "make_header", "ns_to_stamp", "sec_to_stamp", "stamp_to_
 StampLike = Any
 """A stamp given to a builder: None (zero), seconds (int/float/Fraction/Decimal) or a Time message of either flavour."""
 
-_NS = 1_000_000_000
 _INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 
 
@@ -28,14 +28,14 @@ def stamp_to_ns(stamp: Any) -> int:
     Use this (not seconds) as a key when matching stamps: float seconds of epoch times lose ~100 ns.
     """
     sec, nanosec = int(stamp.sec), int(stamp.nanosec)
-    if not 0 <= nanosec < _NS:
+    if not 0 <= nanosec < NS_PER_S:
         raise AdapterError("stamp.nanosec", f"{nanosec} is outside [0, 1e9)")
-    return sec * _NS + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 def stamp_to_sec(stamp: Any) -> float:
     """Return a Time message as float seconds (correctly rounded from the exact nanoseconds)."""
-    return stamp_to_ns(stamp) / _NS  # int / int true division is correctly rounded
+    return stamp_to_ns(stamp) / NS_PER_S  # int / int true division is correctly rounded
 
 
 @guard("stamp")
@@ -48,7 +48,7 @@ def ns_to_stamp(ns: int, msg_type: Any = None) -> Any:
     """
     if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)):
         raise AdapterError("stamp", f"expected integer nanoseconds, got {type(ns).__name__}")
-    sec, nanosec = divmod(int(ns), _NS)
+    sec, nanosec = divmod(int(ns), NS_PER_S)
     if not _INT32_MIN <= sec <= _INT32_MAX:
         raise AdapterError("stamp.sec", f"{sec} s does not fit in int32")
     return resolve(msg_type, "builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
@@ -63,7 +63,7 @@ def _sec_to_ns(t: Any) -> int:
     if isinstance(t, float) and not math.isfinite(t):
         raise AdapterError("stamp", f"{t} is not finite")
     # Fraction is the exact value of the float, so rounding happens once, to the nearest nanosecond.
-    return round(Fraction(t) * _NS)
+    return round(Fraction(t) * NS_PER_S)
 
 
 @guard("stamp")

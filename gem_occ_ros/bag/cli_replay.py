@@ -18,6 +18,7 @@ from gem_occ_ros.bag.sequence import camera_names, is_bag, open_sequence, scene_
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.data.metrics import json_safe
 from gem_occ_ros.errors import DataError
+from gem_occ_ros.sync import INPUT_ORDER
 
 __all__ = ["add_arguments", "main", "run_replay"]
 
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gt", metavar="SEQ_DIR", help="HIOcc sequence whose scene ground truth scores the map")
     topics = parser.add_argument_group("topic names ({camera} = the camera namespace)")
     defaults = TopicTemplates()
-    for stream in ("image", "camera_info", "depth", "semantic", "pose"):
+    for stream in INPUT_ORDER:
         topics.add_argument(
             f"--{stream.replace('_', '-')}-topic", default=getattr(defaults, stream), metavar="TEMPLATE"
         )

@@ -19,6 +19,7 @@ from rosbags.typesys.store import Typestore
 
 import msg_adapters as ma
 from gem_occ_ros.errors import DataError, InputError
+from gem_occ_ros.sync import INPUT_ORDER
 from gem_occ_ros.types import Observation, ObservationGroup
 
 __all__ = [
@@ -92,7 +93,7 @@ class CameraTopics:
 
     def stream_of(self, topic: str) -> str | None:
         """Which input (``image``, ``camera_info``, ``depth``, ``semantic``, ``pose``) ``topic`` is, if any."""
-        for stream in ("image", "camera_info", "depth", "semantic", "pose"):
+        for stream in INPUT_ORDER:
             if getattr(self, stream) == topic:
                 return stream
         return None

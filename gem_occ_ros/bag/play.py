@@ -21,13 +21,13 @@ from typing import Any, TextIO
 from gem_occ_ros.bag.reader import BagReader
 from gem_occ_ros.bag.records import TopicInfo
 from gem_occ_ros.errors import DataError
+from gem_occ_ros.units import NS_PER_S
 
 _MATCH_GRACE_S = 0.5
 
 __all__ = ["PlayReport", "Player", "message_class"]
 
 _PLAIN_PERIOD = 5.0  # s between progress lines when the output is not a terminal
-_NS = 1_000_000_000
 _CLOCK_PERIOD = 0.01  # s of wall time between /clock messages at most (100 Hz), as ros2 bag play --clock 100
 
 
@@ -214,14 +214,14 @@ class Player:
         for raw in bag.raw_messages(topics=topics):
             if bag0 is None:
                 bag0 = raw.timestamp
-            dt_bag = (raw.timestamp - bag0) / _NS
+            dt_bag = (raw.timestamp - bag0) / NS_PER_S
             if self.rate > 0:
                 delay = wall0 + dt_bag / self.rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
             now = time.monotonic()
             if clock_pub is not None and now - last_clock >= _CLOCK_PERIOD:
-                sec, nsec = divmod(raw.timestamp, _NS)
+                sec, nsec = divmod(raw.timestamp, NS_PER_S)
                 clock_pub.publish(clock_cls(clock=Time(sec=sec, nanosec=nsec)))
                 last_clock = now
             pubs[raw.topic].publish(bytes(raw.data))

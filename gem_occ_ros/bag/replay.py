@@ -19,11 +19,12 @@ from gem_occ_ros.bag.typestore import jazzy_typestore
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import DataError
 from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.sync import INPUT_ORDER
 from gem_occ_ros.types import Observation, ObservationGroup
+from gem_occ_ros.units import NS_PER_S
 
 __all__ = ["ReplayReport", "Replayer", "routes_for"]
 
-_NS = 1_000_000_000
 Route = tuple[str, str]  # (camera, stream); camera "" for /tf ("tf") and /tf_static ("tf_static")
 
 
@@ -34,7 +35,7 @@ def routes_for(
     routes: dict[str, Route] = {tf_topic: ("", "tf"), "/tf_static": ("", "tf_static")}
     for cam in cameras:
         names = CameraTopics.for_camera(cam, templates)
-        for stream in ("image", "camera_info", "depth", "semantic", "pose"):
+        for stream in INPUT_ORDER:
             routes[getattr(names, stream)] = (cam, stream)
     return routes
 
@@ -191,7 +192,7 @@ class Replayer:
         report.hz = st.integrated / report.wall_s if report.wall_s > 0 else 0.0
         report.integrate_hz = 1.0 / st.latency_mean if st.latency_mean > 0 else 0.0
         if len(self._stamps) > 1:
-            span = (max(self._stamps) - min(self._stamps)) / _NS
+            span = (max(self._stamps) - min(self._stamps)) / NS_PER_S
             report.input_hz = (len(self._stamps) - 1) / span if span > 0 else 0.0
         report.gaussians = st.num_gaussians
         report.mb = st.memory_mb

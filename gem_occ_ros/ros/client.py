@@ -27,6 +27,7 @@ from gem_occ_interfaces.msg import SubmapGraph
 from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
 from gem_occ_ros.ros.feed import frame_messages, tf_message
 from gem_occ_ros.ros.qos import map_output_qos, tf_qos, tf_static_qos
+from gem_occ_ros.sync import PUBLISH_ORDER
 from gem_occ_ros.types import Observation
 
 __all__ = ["GemOccClient"]
@@ -181,7 +182,7 @@ class GemOccClient:
     ) -> None:
         """Publish one observation's messages (camera_info, pose, depth, semantic, then the image)."""
         msgs = frame_messages(obs, semantic=semantic, **kw)
-        for stream in ("camera_info", "pose", "depth", "semantic", "image"):
+        for stream in PUBLISH_ORDER:
             if stream in msgs and (pose or stream != "pose"):
                 self.pubs[(camera, stream)].publish(msgs[stream])
 

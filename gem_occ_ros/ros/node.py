@@ -41,6 +41,7 @@ from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import declare_config
 from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
+from gem_occ_ros.sync import INPUT_ORDER
 
 __all__ = ["GemOccNode", "main"]
 
@@ -102,7 +103,7 @@ class GemOccNode(Node):
         self._worker.start()
 
         qos = input_qos(nc)
-        streams = ["image", "camera_info", "depth", "semantic"] + (["pose"] if cfg.pose_source == "topic" else [])
+        streams = [s for s in INPUT_ORDER if s != "pose" or cfg.pose_source == "topic"]
         handlers = {
             "image": (Image, self.pipeline.on_image),
             "camera_info": (CameraInfo, self.pipeline.on_camera_info),
