@@ -52,7 +52,8 @@ def realdata() -> Path:
 @pytest.fixture
 def rclpy_context() -> Iterator[object]:
     """An initialised rclpy Context of its own, shut down after the test."""
-    rclpy = pytest.importorskip("rclpy")
+    import rclpy
+
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     try:

@@ -12,7 +12,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_demo_end_to_end(tmp_path, ros_env):
-    pytest.importorskip("gem_occ_ros.data.sim")
     out = tmp_path / "demo"
     cmd = [sys.executable, "-m", "gem_occ_ros.cli", "demo", "--scene", "room", "--frames", "12",
            "--width", "160", "--height", "120", "--out", str(out)]  # fmt: skip

@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from gem_occ_ros.data import sim
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 16  # viewpoints 1.2 m apart: enough tour to leave the first room (the hierarchy segments every 10)
@@ -17,7 +19,6 @@ RATE = 1.0
 
 
 def test_demo_pano_building_end_to_end(tmp_path, ros_env):
-    sim = pytest.importorskip("gem_occ_ros.data.sim")
     out = tmp_path / "demo_pano"
     cmd = [sys.executable, "-m", "gem_occ_ros.cli", "demo", "--pano", "--scene", "building", "--floors", "1",
            "--frames", str(FRAMES), "--rate", str(RATE), "--pano-size", "48", "--out", str(out)]  # fmt: skip

@@ -7,17 +7,16 @@ import sys
 import time
 
 import pytest
+import rclpy
 from bag_synth import make_frames
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image
+from tf2_msgs.msg import TFMessage
 
 from gem_occ_ros.bag.convert import write_observations
 from gem_occ_ros.bag.play import message_class
 from gem_occ_ros.errors import DataError
-
-rclpy = pytest.importorskip("rclpy")
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
-from tf2_msgs.msg import TFMessage  # noqa: E402
 
 N = 15  # 10 Hz: 1.4 s of bag time
 

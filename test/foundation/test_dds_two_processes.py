@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import Point
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
 
-rclpy = pytest.importorskip("rclpy")
-from geometry_msgs.msg import Point  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-
-from gem_occ_interfaces.srv import QueryOccupancy  # noqa: E402
+from gem_occ_interfaces.srv import QueryOccupancy
 
 pytestmark = pytest.mark.ros
 PEER = Path(__file__).with_name("dds_peer.py")

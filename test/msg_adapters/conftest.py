@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 
@@ -26,11 +28,6 @@ class Flavour:
 
 
 def _rclpy_flavour() -> Flavour:
-    pytest.importorskip("sensor_msgs.msg", reason="rclpy message packages are not importable")
-    import importlib
-
-    from rclpy.serialization import deserialize_message, serialize_message
-
     def cls(name: str) -> type:
         pkg, _, typ = name.split("/")
         return getattr(importlib.import_module(f"{pkg}.msg"), typ)
@@ -55,17 +52,12 @@ def flavour(request: pytest.FixtureRequest, typestore: Any) -> Flavour:
 @pytest.fixture
 def to_rosbags(typestore: Any) -> Callable[[Any, str], Any]:
     """Serialize an rclpy message with rclpy and deserialize it with rosbags (cross-implementation wire check)."""
-    from rclpy.serialization import serialize_message
-
     return lambda msg, name: typestore.deserialize_cdr(serialize_message(msg), name)
 
 
 @pytest.fixture
 def to_rclpy(typestore: Any) -> Callable[[Any], Any]:
     """Serialize a rosbags message with rosbags and deserialize it with rclpy."""
-    import importlib
-
-    from rclpy.serialization import deserialize_message
 
     def convert(msg: Any) -> Any:
         pkg, _, typ = msg.__msgtype__.split("/")

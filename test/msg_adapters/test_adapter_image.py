@@ -76,14 +76,12 @@ def test_ndarray_round_trip_through_wire(flavour, encoding, dtype, channels):
 
 
 def test_rclpy_data_is_array_of_bytes():
-    pytest.importorskip("sensor_msgs.msg")
     msg = ndarray_to_image(rgb_image(), "rgb8")
     # An array.array('B') is what the generated setter stores as is (no per-element conversion).
     assert isinstance(msg.data, array.array) and msg.data.typecode == "B"
 
 
 def test_cross_implementation_wire(to_rosbags, to_rclpy, typestore):
-    pytest.importorskip("sensor_msgs.msg")
     rgb = rgb_image()
     rb = to_rosbags(ndarray_to_image(rgb, "bgr8"), "sensor_msgs/msg/Image")
     np.testing.assert_array_equal(image_to_rgb(rb), rgb[:, :, ::-1])
@@ -178,7 +176,6 @@ def test_labels(flavour):
 
 
 def test_casts_checked():
-    pytest.importorskip("sensor_msgs.msg")
     ok = ndarray_to_image(np.array([[1, 2]], np.int64), "mono8")
     np.testing.assert_array_equal(image_to_labels(ok), [[1, 2]])
     np.testing.assert_array_equal(image_to_depth(ndarray_to_image(np.ones((2, 2)), "32FC1")), np.ones((2, 2)))

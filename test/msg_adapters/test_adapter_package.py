@@ -7,8 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 import msg_adapters
 from gem_occ_ros.errors import InputError
 from msg_adapters import AdapterError
@@ -71,7 +69,6 @@ print("ok")
 
 def test_builders_pass_rclpy_field_checks():
     # With ROS_PYTHON_CHECK_FIELDS=1 the generated setters assert every field's type; builders must satisfy them.
-    pytest.importorskip("sensor_msgs.msg")
     env = {**os.environ, "ROS_PYTHON_CHECK_FIELDS": "1"}
     out = subprocess.run([sys.executable, "-c", CHECKED], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -88,7 +88,6 @@ def test_empty_cloud(flavour):
 
 
 def test_cross_implementation_wire(to_rosbags, to_rclpy, typestore):
-    pytest.importorskip("sensor_msgs.msg")
     xyz, labels, p_occ = voxels()
     rb = to_rosbags(voxels_to_pointcloud2(xyz, labels, p_occ), "sensor_msgs/msg/PointCloud2")
     np.testing.assert_array_equal(pointcloud2_to_voxels(rb)[1], labels)

@@ -80,7 +80,6 @@ def test_odometry(flavour):
 
 
 def test_cross_implementation_wire(to_rosbags, to_rclpy, typestore):
-    pytest.importorskip("geometry_msgs.msg")
     T = random_T(np.random.default_rng(4))
     rb = to_rosbags(matrix_to_pose_stamped(T, frame_id="map"), "geometry_msgs/msg/PoseStamped")
     np.testing.assert_allclose(pose_to_matrix(rb), T, atol=1e-12)

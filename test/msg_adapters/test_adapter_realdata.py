@@ -16,15 +16,16 @@ from msg_adapters import (
     stamp_to_ns,
 )
 
-BAG_DIR = Path("/work/shared/realdata/rerun_rosbag2_humble_mcap")
+BAG_DIR = Path("rerun_rosbag2_humble_mcap")  # under the realdata fixture's folder
 TOPICS = ("/image", "/camera_info", "/point_cloud2")
 
 
 @pytest.fixture(scope="module")
-def messages(typestore):
-    files = sorted(BAG_DIR.rglob("*.mcap")) if BAG_DIR.is_dir() else []
+def messages(typestore, realdata):
+    bag_dir = realdata / BAG_DIR
+    files = sorted(bag_dir.rglob("*.mcap")) if bag_dir.is_dir() else []
     if not files:
-        pytest.skip(f"real-data bag not found under {BAG_DIR}")
+        pytest.skip(f"real data incomplete: no .mcap under {bag_dir}")
     from rosbags.rosbag2 import Reader
 
     out: dict[str, list] = {t: [] for t in TOPICS}
@@ -67,7 +68,6 @@ def test_point_cloud2(messages):
 
 
 def test_rclpy_reads_the_same(messages, to_rclpy):
-    pytest.importorskip("sensor_msgs.msg")
     rc = to_rclpy(messages["/image"][0])
     np.testing.assert_array_equal(image_to_rgb(rc), image_to_rgb(messages["/image"][0]))
     np.testing.assert_array_equal(

@@ -10,8 +10,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-
-pytest.importorskip("rclpy")
+import rclpy  # noqa: F401  (a hard dependency: its absence fails the node tests instead of skipping them)
 
 from gem_occ_ros.config import MapperConfig
 
