@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -102,7 +103,11 @@ class ObservationGroup(Sequence[Observation]):
         """Stamp of the group (that of its first member)."""
         return self.observations[0].stamp
 
-    def __getitem__(self, i):  # type: ignore[override]
+    @overload
+    def __getitem__(self, i: int) -> Observation: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[Observation]: ...
+    def __getitem__(self, i: int | slice) -> Observation | list[Observation]:
         return self.observations[i]
 
     def __len__(self) -> int:

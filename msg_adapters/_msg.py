@@ -118,7 +118,7 @@ def bytes_field(cls: type, arr: np.ndarray) -> Any:
     if is_rosbags(cls):
         return flat.copy()
     out = array.array("B")
-    out.frombytes(memoryview(flat))
+    out.frombytes(flat.data)
     return out
 
 

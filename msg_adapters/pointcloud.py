@@ -138,11 +138,11 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
 
 
 def _require(arr: np.ndarray, names: tuple[str, ...], kinds: str) -> None:
-    fields = arr.dtype.fields or {}
+    fields = arr.dtype.fields
     for name in names:
-        if name not in fields:
+        if fields is None or name not in fields:
             raise AdapterError(
-                f"PointCloud2.fields[{name}]", f"missing (fields present: {', '.join(fields) or 'none'})"
+                f"PointCloud2.fields[{name}]", f"missing (fields present: {', '.join(fields or ()) or 'none'})"
             )
         if fields[name][0].kind not in kinds or fields[name][0].shape:
             raise AdapterError(f"PointCloud2.fields[{name}].datatype", f"unsupported type {fields[name][0]}")
@@ -184,9 +184,12 @@ def pointcloud2_to_voxels(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _fields_of(dtype: np.dtype, field_cls: type) -> list[Any]:
-    out = []
-    for name in dtype.names or ():
-        sub, offset = dtype.fields[name][:2]
+    out: list[Any] = []
+    fields, names = dtype.fields, dtype.names
+    if fields is None or names is None:
+        return out
+    for name in names:
+        sub, offset = fields[name][:2]
         base, count = (sub.base, int(np.prod(sub.shape))) if sub.shape else (sub, 1)
         code = _CODES.get(base.kind + str(base.itemsize))
         if code is None:
@@ -214,13 +217,14 @@ def array_to_pointcloud2(
         msg_type: None (rclpy ``sensor_msgs.msg.PointCloud2``), a PointCloud2 class, or a rosbags typestore.
     """
     points = np.asarray(points)
-    if points.dtype.names is None or points.ndim != 1:
+    names, given = points.dtype.names, points.dtype.fields
+    if names is None or given is None or points.ndim != 1:
         raise AdapterError("array", f"expected a 1-D structured array, got shape {points.shape} dtype {points.dtype}")
     native = np.dtype(
         {
-            "names": list(points.dtype.names),
-            "formats": [points.dtype.fields[n][0].newbyteorder("=") for n in points.dtype.names],
-            "offsets": [points.dtype.fields[n][1] for n in points.dtype.names],
+            "names": list(names),
+            "formats": [given[n][0].newbyteorder("=") for n in names],
+            "offsets": [given[n][1] for n in names],
             "itemsize": points.dtype.itemsize,
         }
     )
@@ -229,7 +233,7 @@ def array_to_pointcloud2(
     cls = resolve(msg_type, "sensor_msgs/msg/PointCloud2")
     fields = _fields_of(native, related(cls, "sensor_msgs/msg/PointField"))
     if is_dense is None:
-        coords = [n for n in ("x", "y", "z") if n in native.names and native.fields[n][0].kind == "f"]
+        coords = [n for n in ("x", "y", "z") if n in names and given[n][0].kind == "f"]
         is_dense = all(bool(np.isfinite(points[n]).all()) for n in coords)
     n = int(points.shape[0])
     return cls(

@@ -86,7 +86,10 @@ def depth_noise_sigma(depth: np.ndarray, cfg: CoreConfig) -> np.ndarray:
 
 
 @nb.njit(cache=True, parallel=True)
-def _clean(depth, valid, conf, pred_sig, use_pred, min_r, max_r, model, a, b, min_sigma, max_sigma):
+def _clean(
+    depth: np.ndarray, valid: np.ndarray, conf: np.ndarray, pred_sig: np.ndarray, use_pred: bool, min_r: float,
+    max_r: float, model: int, a: float, b: float, min_sigma: float, max_sigma: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     h, w = depth.shape
     d0 = np.zeros((h, w), dtype=np.float32)
     sig = np.empty((h, w), dtype=np.float32)
@@ -154,7 +157,10 @@ def check_evidence(ev: LocalEvidence) -> tuple[int, int]:
 
 
 @nb.njit(cache=True, parallel=True)
-def _lift(depth, sig, conf, sem, K, T, stride, fp_scale, min_sigma, max_sigma):
+def _lift(
+    depth: np.ndarray, sig: np.ndarray, conf: np.ndarray, sem: np.ndarray, K: np.ndarray, T: np.ndarray, stride: int,
+    fp_scale: float, min_sigma: float, max_sigma: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     h, w = depth.shape
     rows = (h + stride - 1) // stride
     per_row = np.zeros(rows + 1, dtype=np.int64)

@@ -27,13 +27,16 @@ __all__ = ["rasterize_free"]
 
 
 @nb.njit(cache=True)
-def _voxel_range(lo, res, n, inv):
+def _voxel_range(lo: float, res: float, n: int, inv: float) -> tuple[int, int]:
     """Voxel indices [v0, v1] that can hold a cell centre of one axis (one voxel of slack each side)."""
     return int(np.floor((lo + 0.5 * res) * inv)) - 1, int(np.floor((lo + (n - 0.5) * res) * inv)) + 1
 
 
 @nb.njit(cache=True, inline="always")
-def _scatter_voxel(ix, iy, iz, m, vox, inv, lo, res, nx, ny, nz, out):
+def _scatter_voxel(
+    ix: int, iy: int, iz: int, m: int, vox: float, inv: float, lo: np.ndarray, res: float, nx: int, ny: int, nz: int,
+    out: np.ndarray,
+) -> None:  # fmt: skip
     # Candidate cells around the voxel (one cell of slack), each tested on its own centre.
     i0 = max(int(np.floor((ix * vox - lo[0]) / res - 0.5)), 0)
     i1 = min(int(np.ceil(((ix + 1) * vox - lo[0]) / res - 0.5)) + 1, nx)
@@ -61,7 +64,10 @@ def _scatter_voxel(ix, iy, iz, m, vox, inv, lo, res, nx, ny, nz, out):
 
 
 @nb.njit(cache=True)
-def _raster_scan(keys, counts, masks, start, stop, min_count, vox, lo, res, nx, ny, nz, out):
+def _raster_scan(
+    keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, start: int, stop: int, min_count: int, vox: float,
+    lo: np.ndarray, res: float, nx: int, ny: int, nz: int, out: np.ndarray,
+) -> None:  # fmt: skip
     inv = 1.0 / vox
     vx0, vx1 = _voxel_range(lo[0], res, nx, inv)
     vy0, vy1 = _voxel_range(lo[1], res, ny, inv)
@@ -77,7 +83,10 @@ def _raster_scan(keys, counts, masks, start, stop, min_count, vox, lo, res, nx, 
 
 
 @nb.njit(cache=True, parallel=True)
-def _raster_lookup(keys, counts, masks, min_count, vox, lo, res, nx, ny, nz, out):
+def _raster_lookup(
+    keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, min_count: int, vox: float, lo: np.ndarray, res: float,
+    nx: int, ny: int, nz: int, out: np.ndarray,
+) -> None:  # fmt: skip
     inv = 1.0 / vox
     vx0, vx1 = _voxel_range(lo[0], res, nx, inv)
     vy0, vy1 = _voxel_range(lo[1], res, ny, inv)

@@ -36,7 +36,10 @@ _SQRT1_2 = 1.0 / math.sqrt(2.0)
 
 
 @nb.njit(cache=True, parallel=True)
-def _beta_kernel(mu, cov, depth, sig, K, R_cw, t_cw, cam, k_margin, window, beta):
+def _beta_kernel(
+    mu: np.ndarray, cov: np.ndarray, depth: np.ndarray, sig: np.ndarray, K: np.ndarray, R_cw: np.ndarray,
+    t_cw: np.ndarray, cam: np.ndarray, k_margin: float, window: int, beta: np.ndarray,
+) -> None:  # fmt: skip
     n = mu.shape[0]
     h, w = depth.shape
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
@@ -112,7 +115,9 @@ def free_space_beta(
 
 
 @nb.njit(cache=True, parallel=True)
-def _apply_beta(beta, logodds, free_count, min_beta, dl_free, lmin):
+def _apply_beta(
+    beta: np.ndarray, logodds: np.ndarray, free_count: np.ndarray, min_beta: float, dl_free: float, lmin: float
+) -> np.ndarray:
     n = beta.shape[0]
     hits = np.zeros(n, dtype=np.bool_)
     for j in nb.prange(n):
@@ -137,7 +142,10 @@ def apply_free_beta(store: GaussianStore, beta: np.ndarray, cfg: CoreConfig) -> 
 
 
 @nb.njit(cache=True)
-def _march(depth, sig, K, T, stride, vox, k_margin, keys, counts, masks, used, max_used, start):
+def _march(
+    depth: np.ndarray, sig: np.ndarray, K: np.ndarray, T: np.ndarray, stride: int, vox: float, k_margin: float,
+    keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, used: int, max_used: int, start: int,
+) -> tuple[int, int, int]:  # fmt: skip
     """March the rays of every ``stride``-th pixel (row-major ray index) from ray ``start`` on; stop before a
     ray that could overfill the table. Returns (next ray, used slots, rays cast)."""
     h, w = depth.shape
@@ -199,7 +207,9 @@ def _march(depth, sig, K, T, stride, vox, k_margin, keys, counts, masks, used, m
 
 
 @nb.njit(cache=True, parallel=True)
-def _lookup(points, keys, counts, masks, vox, min_count):
+def _lookup(
+    points: np.ndarray, keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, vox: float, min_count: int
+) -> np.ndarray:
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     inv_vox = 1.0 / vox
@@ -318,7 +328,7 @@ class FreeSpaceCache:
 
 
 @nb.njit(cache=True)
-def _occupied_entries(keys, vals):
+def _occupied_entries(keys: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # Two passes over the table (a boolean mask and three fancy-index copies took 10x longer).
     used = 0
     for s in range(keys.shape[0]):
@@ -338,7 +348,7 @@ def _occupied_entries(keys, vals):
 
 
 @nb.njit(cache=True)
-def _merge_entries(keys, vals, new_keys, new_vals, used):
+def _merge_entries(keys: np.ndarray, vals: np.ndarray, new_keys: np.ndarray, new_vals: np.ndarray, used: int) -> int:
     for i in range(new_keys.shape[0]):
         s, new = insert_slot(keys, new_keys[i])
         if new:

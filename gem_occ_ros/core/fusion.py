@@ -45,7 +45,10 @@ class FuseStats:
 
 
 @nb.njit(cache=True, parallel=True)
-def _match(ev_mu, mu, prec, keys, heads, nxt, inv_cell, radius2, tau_m):
+def _match(
+    ev_mu: np.ndarray, mu: np.ndarray, prec: np.ndarray, keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray,
+    inv_cell: float, radius2: float, tau_m: float,
+) -> np.ndarray:  # fmt: skip
     m = ev_mu.shape[0]
     target = np.full(m, -1, dtype=np.int64)
     r_cells = math.sqrt(radius2) * inv_cell
@@ -79,7 +82,7 @@ def _match(ev_mu, mu, prec, keys, heads, nxt, inv_cell, radius2, tau_m):
 
 
 @nb.njit(cache=True)
-def _group(labels, n_groups):
+def _group(labels: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
     # Stable counting sort: members of group g are order[starts[g]:starts[g+1]], in input order.
     starts = np.zeros(n_groups + 1, dtype=np.int64)
     for i in range(labels.shape[0]):
@@ -99,10 +102,12 @@ def _group(labels, n_groups):
 
 @nb.njit(cache=True, parallel=True)
 def _fuse_groups(
-    order, starts, dest, has_prior, ev_mu, ev_cov, ev_prob, ev_eta,
-    mu, cov, logodds, prob, weight, count, free_count, stamp,
-    lam, dl_occ, lmin, lmax, max_var, now,
-):  # fmt: skip
+    order: np.ndarray, starts: np.ndarray, dest: np.ndarray, has_prior: bool, ev_mu: np.ndarray, ev_cov: np.ndarray,
+    ev_prob: np.ndarray, ev_eta: np.ndarray,
+    mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray, weight: np.ndarray, count: np.ndarray,
+    free_count: np.ndarray, stamp: np.ndarray,
+    lam: float, dl_occ: float, lmin: float, lmax: float, max_var: float, now: float,
+) -> None:  # fmt: skip
     # Group t (members order[starts[t]:starts[t+1]]) is fused into Gaussian dest[t]; a group without prior
     # (has_prior False) is a new Gaussian written at dest[t]. Each group writes only its own row: race free.
     n_c = ev_prob.shape[1]
@@ -190,7 +195,7 @@ def _fuse_groups(
 
 
 @nb.njit(cache=True)
-def _bin_unmatched(ev_mu, target, inv_vox):
+def _bin_unmatched(ev_mu: np.ndarray, target: np.ndarray, inv_vox: float) -> tuple[np.ndarray, int]:
     # Group id per unmatched evidence, numbered in order of first appearance (pixel order): deterministic.
     m = ev_mu.shape[0]
     n_un = 0

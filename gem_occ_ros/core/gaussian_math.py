@@ -21,7 +21,9 @@ __all__ = [
 
 
 @nb.njit(cache=True, inline="always")
-def inv6(c0, c1, c2, c3, c4, c5):
+def inv6(
+    c0: float, c1: float, c2: float, c3: float, c4: float, c5: float
+) -> tuple[float, float, float, float, float, float]:
     """Inverse of a symmetric 3x3 (upper triangle in, upper triangle out); near-singular ones regularized."""
     a00 = c3 * c5 - c4 * c4
     a01 = c2 * c4 - c1 * c5
@@ -46,13 +48,13 @@ def inv6(c0, c1, c2, c3, c4, c5):
 
 
 @nb.njit(cache=True, inline="always")
-def quad6(p, dx, dy, dz):
+def quad6(p: np.ndarray | tuple[float, float, float, float, float, float], dx: float, dy: float, dz: float) -> float:
     """d^T P d for P given as an upper-triangle row ``p``."""
     return p[0] * dx * dx + p[3] * dy * dy + p[5] * dz * dz + 2.0 * (p[1] * dx * dy + p[2] * dx * dz + p[4] * dy * dz)
 
 
 @nb.njit(cache=True, inline="always")
-def _invert_row(cov, i, out):
+def _invert_row(cov: np.ndarray, i: int, out: np.ndarray) -> None:
     r = inv6(
         np.float64(cov[i, 0]), np.float64(cov[i, 1]), np.float64(cov[i, 2]),
         np.float64(cov[i, 3]), np.float64(cov[i, 4]), np.float64(cov[i, 5]),
@@ -123,7 +125,7 @@ def symmetric_kl(p: np.ndarray, q: np.ndarray, *, eps: float = 1e-6) -> np.ndarr
 
 
 @nb.njit(cache=True, inline="always")
-def skl_rows(p, q, eps):
+def skl_rows(p: np.ndarray, q: np.ndarray, eps: float) -> float:
     """Symmetric KL of two distribution rows (numba twin of ``symmetric_kl``)."""
     sp = 0.0
     sq = 0.0

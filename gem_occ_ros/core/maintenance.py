@@ -55,9 +55,11 @@ def prune_mask(store: GaussianStore, idx: np.ndarray, cfg: CoreConfig) -> np.nda
 
 @nb.njit(cache=True)
 def _merge(
-    visit, dead, mu, cov, logodds, prob, weight, count, free_count, stamp,
-    keys, heads, nxt, inv_cell, radius2, maha, tau_sem, max_var,
-):  # fmt: skip
+    visit: np.ndarray, dead: np.ndarray, mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray,
+    weight: np.ndarray, count: np.ndarray, free_count: np.ndarray, stamp: np.ndarray,
+    keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray, inv_cell: float, radius2: float, maha: float, tau_sem: float,
+    max_var: float,
+) -> int:  # fmt: skip
     merged = 0
     n_c = prob.shape[1]
     for t in range(visit.shape[0]):

@@ -57,7 +57,11 @@ _EPS = 1e-9
 
 
 @nb.njit(cache=True, parallel=True)
-def _accumulate_kernel(pts, idx, mu, prec, pi, prob, keys, heads, nxt, inv_cell, cutoff2, logp, wsum, sem):
+def _accumulate_kernel(
+    pts: np.ndarray, idx: np.ndarray, mu: np.ndarray, prec: np.ndarray, pi: np.ndarray, prob: np.ndarray,
+    keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray, inv_cell: float, cutoff2: float, logp: np.ndarray,
+    wsum: np.ndarray, sem: np.ndarray,
+) -> None:  # fmt: skip
     n_c = prob.shape[1]
     for j in nb.prange(idx.shape[0]):
         i = idx[j]
@@ -151,8 +155,11 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
 
 
 @nb.njit(cache=True, inline="always")
-def splat_gaussian(mx, my, mz, ex, ey, ez, p, pi_g, prob, bmin, res, i_lo, i_hi, ny, nz, cutoff2,
-                   logp, wsum, sem):  # fmt: skip
+def splat_gaussian(
+    mx: float, my: float, mz: float, ex: float, ey: float, ez: float, p: np.ndarray, pi_g: float, prob: np.ndarray,
+    bmin: np.ndarray, res: float, i_lo: int, i_hi: int, ny: int, nz: int, cutoff2: float,
+    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+) -> None:  # fmt: skip
     """Add one Gaussian to the box sums of the cells of x-slab [i_lo, i_hi) inside its cutoff box.
 
     The one copy of the per-cell arithmetic of dense queries, inlined into every splat kernel (float stores
@@ -188,7 +195,11 @@ def splat_gaussian(mx, my, mz, ex, ey, ez, p, pi_g, prob, bmin, res, i_lo, i_hi,
 
 
 @nb.njit(cache=True, parallel=True)
-def _splat_store(mu, cov, prec, pi, prob, idx, bmin, res, i_first, i_last, ny, nz, cutoff, n_slabs, logp, wsum, sem):
+def _splat_store(
+    mu: np.ndarray, cov: np.ndarray, prec: np.ndarray, pi: np.ndarray, prob: np.ndarray, idx: np.ndarray,
+    bmin: np.ndarray, res: float, i_first: int, i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int,
+    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+) -> None:  # fmt: skip
     cutoff2 = cutoff * cutoff
     slab = (i_last - i_first + n_slabs - 1) // n_slabs
     for t in nb.prange(n_slabs):
@@ -274,7 +285,9 @@ def finish_box_sums(
 
 
 @nb.njit(cache=True, parallel=True)
-def _finish_kernel(logp, wsum, sem, free, tau_occ):
+def _finish_kernel(
+    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, free: np.ndarray, tau_occ: np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     # float32 p_occ against float32 tau_occ.
     n = logp.shape[0]
     n_c = sem.shape[1]
@@ -321,10 +334,11 @@ def box_shape(bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> 
     if np.any(bmax <= bmin):
         raise InputError(f"bbox_max {bmax.tolist()} must exceed bbox_min {bmin.tolist()} on every axis")
     # A small tolerance so that e.g. 6.0 / 0.05 gives 120 cells, not 121.
-    shape = tuple(int(v) for v in np.maximum(np.ceil((bmax - bmin) / resolution - 1e-6), 1))
+    nx, ny, nz = (int(v) for v in np.maximum(np.ceil((bmax - bmin) / resolution - 1e-6), 1))
+    shape = (nx, ny, nz)
     if int(np.prod(shape, dtype=np.int64)) > MAX_BOX_CELLS:
         raise InputError(f"box query of {shape} cells exceeds the limit of {MAX_BOX_CELLS} cells")
-    return shape  # type: ignore[return-value]
+    return shape
 
 
 def query_box(
@@ -438,7 +452,10 @@ def _query_box_supersampled(
 
 
 @nb.njit(cache=True, parallel=True)
-def _reduce_sub_cells(state, label, p_occ, lprob, n0, n1, n2, sub, out_state, out_label, out_p, out_lp):
+def _reduce_sub_cells(
+    state: np.ndarray, label: np.ndarray, p_occ: np.ndarray, lprob: np.ndarray, n0: int, n1: int, n2: int, sub: int,
+    out_state: np.ndarray, out_label: np.ndarray, out_p: np.ndarray, out_lp: np.ndarray,
+) -> None:  # fmt: skip
     # Each coarse cell from its sub^3 fine cells (fine grid (n0 sub, n1 sub, n2 sub), flat order): OCCUPIED if
     # any is, FREE if at least half are, else UNKNOWN; p_occ, label_prob (and the label, when occupied) of
     # its most probable fine cell, the first in (x, y, z) sub-cell order among equals.

@@ -69,10 +69,11 @@ def unpack_keys(keys: np.ndarray) -> np.ndarray:
 
 @nb.njit(cache=True, inline="always")
 def _hash(key: int, mask: int) -> int:
-    # Fibonacci hashing of the 63-bit key (multiplication wraps in uint64), top bits folded down.
+    # Fibonacci hashing of the 63-bit key (multiplication wraps in uint64), top bits folded down. The slot is an
+    # int64 (a uint64 would turn slot arithmetic with int64 into float64); int() of it is a no-op in numba.
     h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
     h ^= h >> np.uint64(29)
-    return np.int64(h & np.uint64(mask))
+    return int(np.int64(h & np.uint64(mask)))
 
 
 @nb.njit(cache=True)

@@ -49,7 +49,7 @@ class LiftedObservation:
     """One observation's sub-cameras with their cleaned depth and evidence, and all evidence together."""
 
     evidences: list[LocalEvidence]
-    cleaned: list[np.ndarray]
+    cleaned: list[tuple[np.ndarray, np.ndarray]]
     batches: list[EvidenceBatch]
     batch: EvidenceBatch
 

@@ -46,7 +46,10 @@ FIELDS: dict[str, tuple[tuple[int, ...], type]] = {
 
 
 @nb.njit(cache=True)
-def _link(mu, cell_of, nxt, keys, heads, start, stop, inv_cell):
+def _link(
+    mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, start: int, stop: int,
+    inv_cell: float,
+) -> None:  # fmt: skip
     for g in range(start, stop):
         k = cell_key(
             int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)), int(np.floor(mu[g, 2] * inv_cell))
@@ -58,7 +61,7 @@ def _link(mu, cell_of, nxt, keys, heads, start, stop, inv_cell):
 
 
 @nb.njit(cache=True)
-def _count_new_cells(mu, keys, start, stop, inv_cell):
+def _count_new_cells(mu: np.ndarray, keys: np.ndarray, start: int, stop: int, inv_cell: float) -> int:
     # Upper bound on the cells the table must take (duplicates among the new ones are counted twice).
     c = 0
     for g in range(start, stop):
@@ -71,7 +74,10 @@ def _count_new_cells(mu, keys, start, stop, inv_cell):
 
 
 @nb.njit(cache=True)
-def _relink(mu, cell_of, nxt, keys, heads, moved, inv_cell):
+def _relink(
+    mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, moved: np.ndarray,
+    inv_cell: float,
+) -> int:  # fmt: skip
     # Sequential on purpose: list order, hence results, must not depend on thread timing.
     n_moved = 0
     for t in range(moved.shape[0]):
@@ -101,7 +107,7 @@ def _relink(mu, cell_of, nxt, keys, heads, moved, inv_cell):
 
 
 @nb.njit(cache=True, nogil=True)
-def _compact_rows(arr, keep):
+def _compact_rows(arr: np.ndarray, keep: np.ndarray) -> int:
     # In place, order kept: one pass and no temporary, where arr[:m] = arr[:n][keep] makes a full copy first.
     w = 0
     for r in range(keep.shape[0]):
