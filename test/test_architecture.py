@@ -16,6 +16,7 @@ cycle: every module that imports them lives inside ``gem_occ_ros``.
 from __future__ import annotations
 
 import ast
+import itertools
 import re
 import subprocess
 from collections.abc import Iterator
@@ -48,13 +49,14 @@ ROS_MESSAGE_PACKAGES = (
 """ROS 2 message packages (their Python modules come from a ROS 2 installation, not from PyPI)."""
 
 ROS_ALLOW: dict[str, str] = {
-    "msg_adapters._msg": "builds rclpy message classes when a builder is called with msg_type=None (lazy, by name)",
     "gem_occ_ros.demo": "`gem-occ demo` runs the live node and queries it over ROS 2 (lazy, inside the command)",
     "gem_occ_ros.bench.node": "`gem-occ bench node` measures the live node over ROS 2 (lazy, inside the command)",
     "gem_occ_ros.bag.play": "`gem-occ play` publishes a bag into the live ROS 2 graph (lazy, when a player starts)",
 }
 """Modules outside ``gem_occ_ros/ros/`` allowed to import ROS 2, each with the reason. Each imports it inside a
-function only, so that the module (and ``gem-occ --help``) imports without ROS 2; the test checks that too."""
+function only, so that the module (and ``gem-occ --help``) imports without ROS 2; the test checks that too.
+``msg_adapters`` names no ROS package in an import statement: its builders look message classes up by their ROS
+name at call time (``msg_type=None``), which is what it is for."""
 
 
 @dataclass(frozen=True)
@@ -208,9 +210,7 @@ def _cycle_in(component: list[str], graph: dict[str, dict[str, int]]) -> list[st
 
 
 def format_cycle(cycle: list[str], graph: dict[str, dict[str, int]], files: dict[str, Path]) -> str:
-    steps = [
-        f"  {a} -> {b}  ({files[a].relative_to(REPO)}:{graph[a][b]})" for a, b in zip(cycle, cycle[1:], strict=False)
-    ]
+    steps = [f"  {a} -> {b}  ({files[a].relative_to(REPO)}:{graph[a][b]})" for a, b in itertools.pairwise(cycle)]
     return "\n".join(steps)
 
 
@@ -278,38 +278,52 @@ def files_path(module: str) -> str:
 
 # --- references that point outside the repo ---------------------------------------------------------------
 
+OUTSIDE = re.compile(r"\.\./shared|/work/shared|\bCONTRACT\.md")
+"""What points outside the repo: the shared folder beside the checkout, and the contract kept there (the repo's
+own copy is ``docs/interfaces.md``)."""
+
+OUTSIDE_ALLOW: dict[str, str] = {
+    "test/conftest.py": "the `realdata` fixture: the one place that finds the shared real data beside the checkout "
+    "(too large for the repo), skipping where it is absent",
+}
+"""Files allowed to name a path outside the repo, each with the reason."""
+
 _BACKTICKED_PATH = re.compile(r"`([A-Za-z0-9_.\-/]+/[A-Za-z0-9_.\-]+\.(?:md|py|yaml|yml|json|toml|msg|srv|txt|xml))`")
-_TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".txt", ".cfg", ".msg", ".srv", ".xml", ""}
+_TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".txt", ".cfg", ".msg", ".srv", ".xml"}
 
 
-def tracked_text_files() -> list[Path]:
+def tracked_files() -> list[str]:
+    """Paths (relative, posix) of the files git tracks."""
     out = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, text=True, check=True).stdout
-    paths = [REPO / p for p in out.split("\0") if p]
-    return [p for p in paths if p.is_file() and p.suffix in _TEXT_SUFFIXES and p.stat().st_size < 1_000_000]
+    return [p for p in out.split("\0") if p and (REPO / p).is_file()]
 
 
-def _exists(ref: str, source: Path) -> bool:
+def _exists(ref: str, source: str, tracked: list[str]) -> bool:
     ref = ref.removeprefix("./")
-    return (REPO / ref).exists() or (source.parent / ref).exists()
+    if (REPO / ref).exists() or (REPO / source).parent.joinpath(ref).exists():
+        return True
+    # Paths inside a package are often written from the package (`core/config.py` for gem_occ_ros/core/config.py).
+    return any(t.endswith(f"/{ref}") for t in tracked)
 
 
 def _generated(ref: str) -> bool:
-    # Paths the code writes (outputs, tmp folders) or that stand for a user's file rather than one of ours.
-    return ref.startswith(("out/", "maps/", "DIR/", "tmp/", "/", "~", "path/to/")) or "{" in ref or "*" in ref
+    # Paths the code writes (outputs) or that stand for a user's file rather than one of ours.
+    return ref.startswith(("out/", "maps/", "DIR/", "/", "~", "path/to/")) or "{" in ref or "*" in ref
 
 
-def dangling_references() -> list[str]:
-    me = Path(__file__).resolve()
+def dangling_references(root: Path = REPO, tracked: list[str] | None = None) -> list[str]:
+    """``file:line: why`` for each reference to a path outside the repo or to a backticked path that is not in it."""
+    tracked = tracked if tracked is not None else tracked_files()
+    me = Path(__file__).resolve().relative_to(REPO).as_posix()
     found = []
-    for path in tracked_text_files():
-        if path.resolve() == me:
+    for rel in tracked:
+        if rel == me or Path(rel).suffix not in _TEXT_SUFFIXES or (root / rel).stat().st_size > 1_000_000:
             continue
-        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
-            rel = path.relative_to(REPO)
-            if "../shared" in line or "shared/CONTRACT" in line:
+        for n, line in enumerate((root / rel).read_text(errors="replace").splitlines(), 1):
+            if OUTSIDE.search(line) and rel not in OUTSIDE_ALLOW:
                 found.append(f"{rel}:{n}: points outside the repo: {line.strip()[:100]}")
             for ref in _BACKTICKED_PATH.findall(line):
-                if not _generated(ref) and not _exists(ref, path):
+                if not _generated(ref) and not _exists(ref, rel, tracked):
                     found.append(f"{rel}:{n}: `{ref}` is not in the repo")
     return found
 
@@ -317,6 +331,11 @@ def dangling_references() -> list[str]:
 def test_no_file_points_outside_the_repo():
     found = dangling_references()
     assert not found, "references to files that are not in the repo:\n" + "\n".join(found)
+
+
+def test_outside_allow_list_is_current():
+    stale = [f for f in OUTSIDE_ALLOW if not OUTSIDE.search((REPO / f).read_text())]
+    assert not stale, f"OUTSIDE_ALLOW names files that point nowhere outside any more: {stale}"
 
 
 # --- the checks themselves catch what they should ----------------------------------------------------------

@@ -1,7 +1,7 @@
 """``gem_occ_node``: the GEM-Occ online semantic occupancy mapper as a ROS 2 node.
 
 Run: ``gem_occ_node --ros-args --params-file config/gem_occ.yaml``. Topic, service and parameter names
-are those of CONTRACT.md. Subscription callbacks only hand messages to the :class:`MappingPipeline`
+are those of docs/interfaces.md. Subscription callbacks only hand messages to the :class:`MappingPipeline`
 (synchronize + enqueue); one worker thread integrates; a MultiThreadedExecutor keeps services and
 timers answering while a frame integrates (the map is behind the pipeline's lock).
 """
