@@ -59,16 +59,17 @@ def mapped_loop(loop_evidence):
     mem = run(HierarchicalMemory(small_config()), evs[:back])
     room = mem.owner(np.asarray([[1.0, 1.0, 1.0]]))  # a point well inside the room
     rid = int(room[0])
-    at_back = {"room_id": rid, "room_active": mem.submaps[rid].active if rid in mem.submaps else None}
-    at_back["ids"] = set(mem.submaps)
+    submaps = mem.shared.submaps
+    at_back = {"room_id": rid, "room_active": submaps[rid].active if rid in submaps else None}
+    at_back["ids"] = set(submaps)
     run(mem, evs[back:])
     return mem, evs, back, at_back
 
 
 @pytest.fixture(scope="session")
 def flat_loop(loop_evidence):
-    """The flat Mapper memory after the same loop."""
-    from gem_occ_ros.core.mapper import Mapper
+    """The flat Mapper after the same loop."""
+    from gem_occ_ros.mapper import Mapper
 
     flat = Mapper(small_config(enabled=False), predictor=object())
     for ev in loop_evidence[0]:

@@ -6,9 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from gem_occ_ros.core.mapper import load_map
-from gem_occ_ros.hierarchy.mapper import HierarchicalMapper, load_hierarchical_map
 from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.mapper import Mapper, load_map
 from gem_occ_ros.types import ObservationGroup
 from hierarchy.conftest import small_config
 
@@ -25,7 +24,7 @@ def test_pano_building_maps_end_to_end(tmp_path):
         small_config(segment_period=3, deactivate_after=3), cameras=[f"cam_{f}" for f in PANO_FACES]
     )
     # The node's own pipeline (stamp synchronizer -> queue -> mapper), offline, with the hierarchical mapper.
-    mapper = HierarchicalMapper(cfg)
+    mapper = Mapper(cfg)
     pipeline = MappingPipeline(cfg, mapper=mapper, realtime=False)
     report = Replayer(cfg, pipeline=pipeline, progress=False).run_steps(groups)
     assert mapper.frames == len(groups), report
@@ -44,10 +43,10 @@ def test_pano_building_maps_end_to_end(tmp_path):
     assert np.count_nonzero(r.state == STATE_OCCUPIED) > 100
     path = tmp_path / "pano.gemocc"
     mapper.save(path)
-    back = load_hierarchical_map(path)
+    back = load_map(path)
     assert back.submap_graph().to_dict() == mapper.submap_graph().to_dict()
-    flat = load_map(path)  # the core reader sees the same map, flat
-    assert flat.num_gaussians == mapper.num_gaussians
+    flat = load_map(path, flat=True)  # the same map seen flat
+    assert flat.memory.kind == "flat" and flat.num_gaussians == mapper.num_gaussians
 
 
 def pipeline_stamp():

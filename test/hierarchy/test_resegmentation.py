@@ -19,11 +19,11 @@ def _keys(ijk: np.ndarray) -> np.ndarray:
 def _world(mem: HierarchicalMemory, free_ijk: np.ndarray, wall_ijk: np.ndarray) -> None:
     """Give the memory this free space and wall Gaussians (one per wall voxel, at its centre)."""
     n = len(free_ijk)
-    mem.free = FreeSpaceCache.from_arrays(
+    mem.shared.free = FreeSpaceCache.from_arrays(
         {"keys": _keys(free_ijk), "counts": np.ones(n, np.int64), "masks": np.full(n, -1, np.int64)}, voxel=VOXEL
     )
     mu = (wall_ijk + 0.5) * VOXEL
-    mem.cache = GaussianStore.from_arrays({"mu": mu, "logodds": np.full(len(mu), 2.0)}, cell_size=0.1)
+    mem.shared.cache = GaussianStore.from_arrays({"mu": mu, "logodds": np.full(len(mu), 2.0)}, cell_size=0.1)
 
 
 def test_split_when_a_door_appears_and_merge_when_it_goes():
@@ -32,12 +32,12 @@ def test_split_when_a_door_appears_and_merge_when_it_goes():
     door_free, door_wall, _ = rooms_in_a_row((4.0, 3.0))
     _world(mem, open_free, open_wall)
     mem.resegment()
-    assert len(mem.submaps) == 1
-    (first,) = mem.submaps
+    assert len(mem.shared.submaps) == 1
+    (first,) = mem.shared.submaps
     # Later evidence: a wall with a doorway between the two halves.
     _world(mem, door_free, door_wall)
     mem.resegment()
-    assert len(mem.submaps) == 2 and first in mem.submaps
+    assert len(mem.shared.submaps) == 2 and first in mem.shared.submaps
     split = [e for e in mem.events if e[0] == "split"]
     assert split and split[-1][2] == (first,)
     (edge,) = mem.submap_graph().edges
@@ -45,6 +45,6 @@ def test_split_when_a_door_appears_and_merge_when_it_goes():
     # The wall turns out not to be there (its Gaussians lose their support): the two are one room again.
     _world(mem, open_free, open_wall)
     mem.resegment()
-    assert len(mem.submaps) == 1 and first in mem.submaps
+    assert len(mem.shared.submaps) == 1 and first in mem.shared.submaps
     assert any(e[0] == "merge" and e[1] == first for e in mem.events)
     assert not mem.submap_graph().edges

@@ -1,0 +1,244 @@
+"""Integration of one observation into the hierarchical memory, and glimpses of inactive submaps.
+
+A frame first re-activates every submap its evidence touches, so revisiting a room fuses into that room's
+Gaussians instead of duplicating them. Submaps the frame only glimpses (a few points through a doorway) stay
+inactive: their Gaussians are carved by the frame's free space and, with ``fuse_glimpses``, the evidence
+falling in them is fused into them in place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.evidence import EvidenceBatch
+from gem_occ_ros.core.freespace import apply_free_beta, free_space_beta
+from gem_occ_ros.core.fusion import fuse_evidence
+from gem_occ_ros.core.maintenance import maintain
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+from gem_occ_ros.core.steps import (
+    IntegrateStats,
+    LiftedObservation,
+    apply_free_space,
+    fuse_observation,
+    lift_observation,
+)
+from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.hierarchy.compact import CompactGaussians
+from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget
+from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment
+from gem_occ_ros.hierarchy.state import HierarchyState
+from gem_occ_ros.hierarchy.topology import track_camera
+from gem_occ_ros.types import LocalEvidence
+from gem_occ_ros.units import NS_PER_S
+
+__all__ = ["carve_inactive", "fuse_inactive", "integrate", "touched"]
+
+CARVE_MARGIN = 0.5
+"""m around a frame's cameras and hits within which a glimpsed submap's Gaussians are tested for free space."""
+
+
+def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateStats:
+    """Fuse one observation (all sub-cameras of a group) into the local cache."""
+    cfg = s.cfg
+    st = IntegrateStats()
+    ms = st.ms
+    obs = lift_observation(evidences, cfg, st)
+
+    t = time.perf_counter()
+    stamp_ns = round(obs.stamp * NS_PER_S)
+    hit, glimpsed = touched(s, evidences, obs.batches)
+    for sid in hit:
+        sm = s.submaps.get(sid)
+        if sm is None:
+            continue
+        if not sm.active:
+            activate(s, sid)
+        sm.last_touch = s.frames
+        sm.last_update_ns = stamp_ns
+    ms["cache"] = _lap(t)
+
+    n_free = len(s.free)
+    apply_free_space(s.cache, s.free, obs, cfg, st)
+    s.new_free += len(s.free) - n_free
+    t = time.perf_counter()
+    st.free_updated += carve_inactive(s, glimpsed - hit, obs)
+    ms["free_space"] += _lap(t)
+    t = time.perf_counter()
+    for ev, b in zip(evidences, obs.batches):
+        # Bounds of what the active free cache may hold (rays end at the hits).
+        cam = np.asarray(ev.T_world_cam, float)[:3, 3]
+        lo, hi = column_minmax(b.mu) if len(b) else (cam, cam)
+        s.free_lo = np.minimum(s.free_lo, np.minimum(lo, cam) - s.free.voxel)
+        s.free_hi = np.maximum(s.free_hi, np.maximum(hi, cam) + s.free.voxel)
+    ms["cache"] += _lap(t)
+
+    glimpses = sorted(i for i in glimpsed - hit if i in s.submaps and not s.submaps[i].active)
+    if glimpses:
+        # A glimpse's surface evidence never goes into the cache (the submap's own Gaussians are not there
+        # to be matched, and would get a second layer on their surfaces): fused into the glimpsed submap in
+        # place, or dropped.
+        own = s.owner(obs.batch.mu)
+        if s.hcfg.fuse_glimpses:
+            t = time.perf_counter()
+            fuse_inactive(s, glimpses, own, obs)
+            ms["match_fuse"] = ms.get("match_fuse", 0.0) + _lap(t)
+        obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(own, glimpses)))
+    fuse_observation(s.cache, obs, cfg, st)
+
+    s.frames += 1
+    t = time.perf_counter()
+    if cfg.maintenance_period and s.frames % cfg.maintenance_period == 0:
+        # The flat store visits maintenance_budget of all Gaussians per call; the cache holds a share of
+        # them, so it gets that share of the budget: each Gaussian is maintained as often as in flat mode.
+        total = max(s.num_gaussians, 1)
+        budget = max(1, round(cfg.maintenance_budget * s.cache.n / total))
+        mst = maintain(s.cache, cfg, cursor=s.cursor, budget=budget)
+        s.cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
+    ms["maintenance"] = _lap(t)
+
+    t = time.perf_counter()
+    # The re-segmentation is split over two observations (bounded work per frame): the segmentation is
+    # computed on a period observation and applied (ids, reassignment, edges) on the next one.
+    reseg = s.pending is not None
+    if reseg:
+        apply_segmentation(s, s.pending)
+        s.pending = None
+    if s.frames == 1:
+        resegment(s)
+        reseg = True
+    elif s.frames % s.hcfg.segment_period == 0 and explored_more(s):
+        s.pending = segment(s)
+        reseg = True
+    track_camera(s, np.asarray(evidences[0].T_world_cam, float)[:3, 3])
+    expired = sorted(
+        (
+            sid
+            for sid in s.active_ids
+            if s.frames - s.submaps[sid].last_touch > s.hcfg.deactivate_after and sid != s.current
+        ),
+        key=lambda i: (s.submaps[i].last_touch, i),
+    )
+    # Bounded work per frame: no deactivation on a re-segmentation frame, and at most
+    # ``deactivate_per_frame`` submaps (the longest untouched first); the others wait a frame in the cache.
+    if not reseg and expired:
+        k = s.hcfg.deactivate_per_frame
+        deactivate(s, *(expired[:k] if k > 0 else expired))
+    enforce_budget(s)
+    ms["hierarchy"] = _lap(t)
+    ms["total"] = sum(ms.values())
+    st.num_gaussians = s.num_gaussians
+    return st
+
+
+def touched(
+    s: HierarchyState, evidences: list[LocalEvidence], batches: list[EvidenceBatch]
+) -> tuple[set[int], set[int]]:
+    """(touched, glimpsed): submaps the frame's evidence falls in enough to page them in (hits, points
+    along sampled rays, the camera), and every submap holding any of those points."""
+    if s.seg is None:
+        return set(), set()
+    cams = np.array([np.asarray(ev.T_world_cam, float)[:3, 3] for ev in evidences])
+    pts = []
+    k = s.hcfg.ray_samples
+    for cam, b in zip(cams, batches):
+        hits = b.mu[::4].astype(np.float64)
+        pts.append(hits)
+        if k and len(hits):
+            f = (np.arange(1, k + 1) / (k + 1))[:, None, None]
+            pts.append((cam + f * (hits[::4] - cam)).reshape(-1, 3))
+    own = s.owner(np.concatenate(pts)) if pts else np.zeros(0, np.int32)
+    ids, counts = np.unique(own, return_counts=True)
+    # A glimpse (a few points through a doorway) does not page a room in: its evidence is fused in the
+    # cache and filed into the room at the next segmentation, where compaction merges duplicates.
+    need = max(1.0, s.hcfg.activate_fraction * len(own))
+    out = {int(i) for i, c in zip(ids, counts) if i > 0 and c >= need}
+    out.update(int(i) for i in s.owner(cams) if i > 0)
+    return out, {int(i) for i in ids if i > 0}
+
+
+def carve_inactive(s: HierarchyState, ids: set[int], obs: LiftedObservation) -> int:
+    """Free-space evidence on inactive submaps the frame only glimpses (not paged in): their Gaussians in
+    front of the measured depth lose log-odds as the cache's do (``core.freespace``), in place in the
+    compact arrays, so a room seen through a door loses the floaters the flat memory carves."""
+    cfg = s.cfg
+    if cfg.dl_free <= 0:
+        return 0
+    changed = 0
+    # Only Gaussians between the cameras and what they hit can be carved: the frame's box (+ the spread of a
+    # pixel window) bounds the rows decoded.
+    pts = [np.asarray(ev.T_world_cam, float)[:3, 3][None] for ev in obs.evidences]
+    pts += [b.mu for b in obs.batches if len(b)]
+    f_lo, f_hi = column_minmax(np.concatenate(pts))
+    f_lo, f_hi = f_lo - CARVE_MARGIN, f_hi + CARVE_MARGIN
+    for sid in sorted(ids):
+        sm = s.submaps.get(sid)
+        if sm is None or sm.gaussians is None or sm.gaussians.offloaded or sm.gaussians.n == 0:
+            continue
+        if not sm.touches(f_lo, f_hi):
+            continue
+        view = _BetaView(sm.gaussians, sm.gaussians.rows_in(f_lo, f_hi))
+        if view.n == 0:
+            continue
+        beta = np.zeros(view.n, dtype=np.float64)
+        for ev, c in zip(obs.evidences, obs.cleaned):
+            free_space_beta(view, ev, cfg, beta=beta, cleaned=c)  # type: ignore[arg-type]
+        if not np.any(beta >= cfg.free_min_beta):
+            continue
+        changed += apply_free_beta(view, beta, cfg)  # type: ignore[arg-type]
+        sm.gaussians.update_evidence(view.logodds, view.free_count, view.rows)
+        s.forget_decoded(sid)
+    return changed
+
+
+def fuse_inactive(s: HierarchyState, ids: list[int], own: np.ndarray, obs: LiftedObservation) -> None:
+    """Fuse the evidence falling in inactive submaps the frame only glimpses into those submaps, in place:
+    the Gaussians near it are decoded into a scratch store, matched and fused by the core rule, and
+    written back with the new ones (re-encoded, x order restored)."""
+    cfg = s.cfg
+    # Matching looks one hash cell around an evidence point, whose cell may hold a Gaussian a cell away.
+    reach = 2.0 * cfg.hash_cell
+    for sid in ids:
+        sm = s.submaps.get(sid)
+        sel = own == sid
+        if sm is None or sm.gaussians is None or sm.gaussians.offloaded or not sel.any():
+            continue
+        part = obs.batch.subset(sel)
+        lo, hi = column_minmax(part.mu)
+        rows = sm.gaussians.rows_in(lo - reach, hi + reach)
+        scratch = GaussianStore.from_arrays(sm.gaussians.decode_fields(tuple(FIELDS), rows), cell_size=cfg.hash_cell)
+        n_old = scratch.n
+        fuse_evidence(scratch, part, cfg, stamp=obs.stamp)
+        fused = scratch.arrays()
+        sm.gaussians = sm.gaussians.replaced(
+            rows, {k: v[:n_old] for k, v in fused.items()}, {k: v[n_old:] for k, v in fused.items()}
+        )
+        sm.num_gaussians = sm.gaussians.n
+        if scratch.n > n_old:
+            new = scratch.subset(np.arange(n_old, scratch.n))
+            b = new.bounds(sigmas=cfg.query_cutoff)
+            if b is not None:
+                sm.lo, sm.hi = np.minimum(sm.lo, b[0]), np.maximum(sm.hi, b[1])
+            walls = s.wall_ijk(new.mu, new.logodds)
+            if len(walls):
+                both = np.concatenate([sm.wall_ijk.astype(np.int64), walls.astype(np.int64)])
+                sm.wall_ijk = unpack_keys(np.unique(pack_keys(both))).astype(np.int32)
+        s.forget_decoded(sid)
+
+
+class _BetaView:
+    """What ``core.freespace`` reads and updates of a store, decoded from an inactive submap's arrays."""
+
+    def __init__(self, g: CompactGaussians, rows: np.ndarray) -> None:
+        a = g.decode_fields(("mu", "cov", "logodds", "free_count"), rows)
+        self.mu, self.cov = a["mu"], a["cov"]
+        self.logodds, self.free_count = a["logodds"], a["free_count"]
+        self.rows = rows
+        self.n = len(rows)
+
+
+def _lap(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3

@@ -1,0 +1,160 @@
+"""Paging of the hierarchical memory: submaps into and out of the local cache, and the memory budget.
+
+A submap leaving the cache is compacted (merge / prune of what changed since its last compaction) and
+stored as ``CompactGaussians``; its free voxels go from the active free cache into its ``CompactFree``.
+Over ``hierarchy.memory_budget_mb``, the longest untouched inactive submaps are offloaded to disk or
+coarsened.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.maintenance import maintain
+from gem_occ_ros.core.spatial_hash import unpack_keys
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.state import HierarchyState
+from gem_occ_ros.hierarchy.submap import Submap
+
+__all__ = ["activate", "compact_config", "deactivate", "enforce_budget", "file_free", "store_inactive"]
+
+
+def activate(s: HierarchyState, sid: int) -> None:
+    """Move inactive submap ``sid`` into the cache: its Gaussians into the cache store, its free voxels into
+    the active free cache."""
+    sm = s.submaps[sid]
+    if sm.gaussians is None:
+        return
+    if sm.gaussians.n:
+        s.cache.append(**sm.gaussians.to_arrays())
+    if sm.free is not None and len(sm.free):
+        s.free.extend(FreeSpaceCache.from_arrays(sm.free.to_arrays(), voxel=s.free.voxel))
+        s.free_lo = np.minimum(s.free_lo, sm.lo - s.free.voxel)
+        s.free_hi = np.maximum(s.free_hi, sm.hi + s.free.voxel)
+    sm.gaussians = None
+    sm.free = None
+    sm.wall_ijk = np.zeros((0, 3), np.int32)
+
+
+def deactivate(s: HierarchyState, *ids: int) -> None:
+    """Move submaps out of the cache (one pass over the cache and the free cache for all of them)."""
+    ids = tuple(i for i in ids if i in s.submaps and s.submaps[i].active)
+    if not ids:
+        return
+    own = s.owner(s.cache.mu) if s.cache.n else np.zeros(0, np.int32)
+    for sid in ids:
+        sub = s.cache.subset(own == sid)
+        sm = s.submaps[sid]
+        if s.hcfg.compact_on_deactivate and sub.n:
+            # Only what changed since the submap's last compaction is visited: a room left and re-entered
+            # again and again is not merged over and over (each full pass coarsens it a bit more).
+            changed = np.flatnonzero(sub.stamp > sm.compacted_stamp)
+            maintain(sub, compact_config(s), visit=changed)
+        if sub.n:
+            sm.compacted_stamp = max(sm.compacted_stamp, float(sub.stamp.max()))
+        store_inactive(s, sm, sub)
+        s.events.append(("deactivate", sid, ()))
+    s.cache.remove(np.isin(own, ids))
+    file_free(s)
+
+
+def file_free(s: HierarchyState) -> None:
+    """Move the active free voxels owned by inactive submaps into their compact free sets."""
+    fa = s.free.arrays()
+    if len(fa["keys"]) == 0:
+        return
+    voxels = unpack_keys(fa["keys"])
+    own = s.owner((voxels + 0.5) * s.free.voxel)
+    # Owner ids are small integers: a count and a flag table instead of sorting 1e5 voxels (unique, isin).
+    present = np.flatnonzero(np.bincount(own))
+    ids = [int(i) for i in present if i in s.submaps and not s.submaps[int(i)].active]
+    if not ids:
+        return
+    filed = np.zeros(int(present[-1]) + 1, dtype=bool)
+    filed[ids] = True
+    out = filed[own]
+    for o in ids:
+        sm = s.submaps[o]
+        sel = own == o
+        u, counts, masks = fa["keys"][sel], fa["counts"][sel], fa["masks"][sel]
+        if sm.free is not None:
+            # Voxels seen while active and before (table keys are unique, the union is not): duplicates
+            # merge as FreeSpaceCache.extend does.
+            old = sm.free.to_arrays()
+            u, inv = np.unique(np.concatenate([u, old["keys"]]), return_inverse=True)
+            counts = np.bincount(inv, weights=np.concatenate([counts, old["counts"]]), minlength=len(u))
+            merged = np.zeros(len(u), np.int64)
+            np.bitwise_or.at(merged, inv, np.concatenate([masks, old["masks"]]))
+            counts, masks = counts.astype(np.int64), merged
+        sm.free = CompactFree(u, counts, masks, voxel=s.free.voxel)
+        ijk = unpack_keys(u)
+        i_lo, i_hi = column_minmax(ijk)
+        sm.lo = np.minimum(sm.lo, i_lo * s.free.voxel)
+        sm.hi = np.maximum(sm.hi, (i_hi + 1) * s.free.voxel)
+    keep = ~out
+    s.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=s.free.voxel)
+    s.reset_free_bounds(voxels[keep])
+
+
+def compact_config(s: HierarchyState) -> CoreConfig:
+    """The core configuration of a compaction: merge radius and distance scaled by ``compact_merge_scale``."""
+    k = s.hcfg.compact_merge_scale
+    return dataclasses.replace(
+        s.cfg, merge_radius=k * s.cfg.merge_radius, merge_mahalanobis=k * s.cfg.merge_mahalanobis
+    )
+
+
+def store_inactive(s: HierarchyState, sm: Submap, sub: GaussianStore) -> None:
+    """Hold the Gaussians ``sub`` compactly as inactive submap ``sm``'s (bounds and wall voxels updated)."""
+    b = sub.bounds(sigmas=s.cfg.query_cutoff)
+    if b is not None:
+        sm.lo = np.minimum(sm.lo, b[0])
+        sm.hi = np.maximum(sm.hi, b[1])
+    sm.gaussians = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
+    sm.num_gaussians = sub.n
+    sm.wall_ijk = s.wall_ijk(sub.mu, sub.logodds)
+
+
+def enforce_budget(s: HierarchyState) -> None:
+    """Offload or coarsen the longest untouched inactive submaps until the memory fits the budget."""
+    budget = s.hcfg.memory_budget_mb * 1e6
+    if budget <= 0 or s.memory_bytes() <= budget:
+        return
+    inactive = sorted(
+        ((sm, sm.gaussians) for sm in s.submaps.values() if sm.gaussians is not None and not sm.gaussians.offloaded),
+        key=lambda pair: pair[0].last_touch,
+    )
+    for sm, g in inactive:
+        if s.memory_bytes() <= budget:
+            break
+        if s.hcfg.budget_policy == "offload":
+            g.offload(_offload_dir(s) / f"submap_{sm.id}.npz")
+            s.events.append(("offload", sm.id, ()))
+        else:
+            store = g.to_store(s.cfg.hash_cell)
+            c = s.cfg
+            coarse = dataclasses.replace(
+                c,
+                merge_radius=min(2 * c.merge_radius, 0.5 * c.hash_cell),
+                merge_mahalanobis=2 * c.merge_mahalanobis,
+                max_sigma=min(2 * c.max_sigma, c.hash_cell / c.query_cutoff),
+            )
+            maintain(store, coarse, cursor=0, budget=store.n)
+            store_inactive(s, sm, store)
+            s.events.append(("coarsen", sm.id, ()))
+
+
+def _offload_dir(s: HierarchyState) -> Path:
+    if s.hcfg.offload_dir:
+        return Path(s.hcfg.offload_dir)
+    if s.offload_tmp is None:
+        s.offload_tmp = tempfile.TemporaryDirectory(prefix="gem_occ_submaps_")
+    return Path(s.offload_tmp.name)

@@ -1,0 +1,239 @@
+"""Re-segmentation of the hierarchical memory into rooms, and the identity of submaps across segmentations.
+
+The explored free space (cache and submaps) and the wall evidence are segmented into rooms
+(``segmentation.segment_rooms``); submap ids are carried over between segmentations by the overlap of their
+free space, which also detects splits and merges (rule in ``docs/hierarchy.md``). Every Gaussian then moves
+to the submap that owns it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.maintenance import maintain
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.hierarchy.graph import GraphEdge
+from gem_occ_ros.hierarchy.paging import activate, compact_config, store_inactive
+from gem_occ_ros.hierarchy.segmentation import Segmentation, SegmentInfo, segment_rooms
+from gem_occ_ros.hierarchy.state import HierarchyState
+from gem_occ_ros.hierarchy.submap import Submap
+from gem_occ_ros.hierarchy.topology import update_edges, update_levels
+
+__all__ = [
+    "apply_segmentation",
+    "explored_more",
+    "file_into",
+    "match_ids",
+    "merge_submap",
+    "move_out",
+    "new_submap",
+    "reassign",
+    "resegment",
+    "segment",
+]
+
+
+def resegment(s: HierarchyState) -> None:
+    """Re-segment the explored space into rooms; carry ids over, split / merge, move Gaussians."""
+    apply_segmentation(s, segment(s))
+
+
+def explored_more(s: HierarchyState) -> bool:
+    """Whether the cache's free space grew by ``segment_min_growth`` since the last segmentation."""
+    share = s.hcfg.segment_min_growth
+    return share <= 0 or (s.new_free > 0 and s.new_free >= share * len(s.free))
+
+
+def segment(s: HierarchyState) -> Segmentation | None:
+    """The room segmentation of the current evidence (first half of :func:`resegment`, changes nothing
+    but the count of free voxels new since the last one)."""
+    s.new_free = 0
+    mc = s.cfg.free_min_count
+    fa = s.free.arrays()
+    frees = [unpack_keys(fa["keys"][fa["counts"] >= mc])]
+    frees += [sm.free.ijk(mc) for sm in s.submaps.values() if sm.free is not None]
+    free_ijk = np.concatenate(frees)
+    walls = [s.wall_ijk(s.cache.mu, s.cache.logodds)]
+    walls += [sm.wall_ijk for sm in s.submaps.values() if not sm.active]
+    wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
+    voxel = s.free.voxel
+    f = max(1, round(s.hcfg.segment_voxel / voxel))
+    if len(free_ijk):
+        ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
+        e_lo, e_hi = column_minmax(ext)
+        cells = float(np.prod(e_hi - e_lo + 3)) / f**3
+        if cells > s.hcfg.max_grid_voxels:
+            # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
+            f = int(np.ceil(f * (cells / s.hcfg.max_grid_voxels) ** (1 / 3)))
+    return segment_rooms(
+        free_ijk, wall_ijk, voxel=voxel * f, door_width=s.hcfg.door_width,
+        min_room_area=s.hcfg.min_room_area, min_opening_voxels=s.hcfg.min_opening_voxels,
+        free_factor=f,
+    )  # fmt: skip
+
+
+def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
+    """Second half of :func:`resegment`: match ids, move Gaussians, update edges and levels."""
+    if seg is None:
+        return
+    ijk, labels = seg.open_voxels()
+    keys = pack_keys(ijk)
+    label_to_id = match_ids(s, keys, labels, seg)
+    seg.owner = seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner
+    seg.open_labels = np.zeros((0, 0, 0), np.int16)  # not needed past this point
+    s.seg = seg
+    s.seg_ids = label_to_id
+    order = np.argsort(keys)
+    s.region_keys = keys[order]
+    s.region_ids = label_to_id[labels[order]].astype(np.int32)
+    _update_submaps(s, seg, label_to_id)
+    reassign(s)
+    update_edges(s, seg, label_to_id)
+    update_levels(s)
+
+
+def match_ids(s: HierarchyState, keys: np.ndarray, labels: np.ndarray, seg: Segmentation) -> np.ndarray:
+    """Submap id of every new segment label: the old submap it overlaps most; merges and splits logged."""
+    n_lab = max(seg.segments) if seg.segments else 0
+    out = np.zeros(n_lab + 1, dtype=np.int32)
+    overlap: dict[tuple[int, int], int] = {}
+    if len(s.region_keys):
+        pos = np.searchsorted(s.region_keys, keys)
+        pos = np.minimum(pos, len(s.region_keys) - 1)
+        hit = s.region_keys[pos] == keys
+        packed = labels[hit].astype(np.int64) << 32 | s.region_ids[pos[hit]].astype(np.int64)
+        if len(packed):
+            u, c = np.unique(packed, return_counts=True)
+            overlap = {(int(a >> 32), int(a & 0xFFFFFFFF)): int(n) for a, n in zip(u, c)}
+    used: set[int] = set()
+    for (lab, old), _n in sorted(overlap.items(), key=lambda kv: -kv[1]):
+        if out[lab] == 0 and old not in used and old in s.submaps:
+            out[lab] = old
+            used.add(old)
+    for lab in seg.segments:
+        if out[lab] == 0:
+            out[lab] = new_submap(s, seg.segments[lab])
+            split_from = [old for (la, old), _ in overlap.items() if la == lab and old in used]
+            if split_from:
+                s.events.append(("split", int(out[lab]), tuple(split_from)))
+    # Old submaps that lost their region to another segment were merged into it.
+    for (lab, old), _n in sorted(overlap.items(), key=lambda kv: -kv[1]):
+        if old not in used and old in s.submaps and out[lab] != old:
+            merge_submap(s, old, int(out[lab]))
+            used.add(old)
+    return out
+
+
+def new_submap(s: HierarchyState, info: SegmentInfo) -> int:
+    """A new (active, empty) submap for segment ``info``; returns its id."""
+    sid = s.next_id
+    s.next_id += 1
+    s.submaps[sid] = Submap(
+        sid, info.lo.copy(), info.hi.copy(), floor_z=info.floor_z, area=info.area,
+        last_touch=s.frames, created=s.frames,
+    )  # fmt: skip
+    return sid
+
+
+def merge_submap(s: HierarchyState, old: int, into: int) -> None:
+    """Fold submap ``old`` into ``into``: its Gaussians go to the cache (re-assigned by ownership)."""
+    sm = s.submaps[old]
+    if not sm.active:
+        activate(s, old)
+    dst = s.submaps[into]
+    dst.lo = np.minimum(dst.lo, sm.lo)
+    dst.hi = np.maximum(dst.hi, sm.hi)
+    dst.last_touch = max(dst.last_touch, sm.last_touch)
+    del s.submaps[old]
+    for (a, b), e in list(s.edges.items()):
+        if old in (a, b):
+            del s.edges[(a, b)]
+            other = b if a == old else a
+            if other != into:
+                key = (min(other, into), max(other, into))
+                s.edges.setdefault(key, GraphEdge(key[0], key[1], e.doorway)).traversals += e.traversals
+    if s.current == old:
+        s.current = into
+    s.events.append(("merge", into, (old,)))
+
+
+def _update_submaps(s: HierarchyState, seg: Segmentation, label_to_id: np.ndarray) -> None:
+    for lab, info in seg.segments.items():
+        sm = s.submaps[int(label_to_id[lab])]
+        sm.area = info.area
+        sm.floor_z = info.floor_z
+        if sm.active:
+            sm.lo, sm.hi = info.lo.copy(), info.hi.copy()
+        else:
+            sm.lo = np.minimum(sm.lo, info.lo)
+            sm.hi = np.maximum(sm.hi, info.hi)
+
+
+def reassign(s: HierarchyState) -> None:
+    """Put every Gaussian where its owner is: cache Gaussians of inactive owners re-activate them,
+    inactive submaps' Gaussians owned by another submap move there."""
+    if s.cache.n:
+        own = s.owner(s.cache.mu)
+        inactive = [int(i) for i in np.unique(own) if i in s.submaps and not s.submaps[int(i)].active]
+        if inactive:
+            out = np.isin(own, inactive)
+            arrays = {k: getattr(s.cache, k)[out] for k in FIELDS}
+            for o in inactive:
+                file_into(s, s.submaps[o], {k: v[own[out] == o] for k, v in arrays.items()})
+            s.cache.remove(out)
+    for sid in [i for i, sm in s.submaps.items() if not sm.active]:
+        g = s.submaps[sid].gaussians
+        if g is None or g.offloaded or g.n == 0:
+            continue
+        own = s.owner(g.centres())
+        moved = (own != sid) & (own > 0) & np.isin(own, list(s.submaps))
+        # A few Gaussians on a boundary that flickers between segmentations stay where they are (queries
+        # see both sides anyway); a real change of ownership (split, merge, a grown room) moves them.
+        if moved.sum() > max(50, 0.02 * g.n):
+            move_out(s, sid, own, moved)
+    counts = np.bincount(s.owner(s.cache.mu), minlength=s.next_id) if s.cache.n else None
+    for sid, sm in s.submaps.items():
+        if sm.active:
+            sm.num_gaussians = int(counts[sid]) if counts is not None and sid < len(counts) else 0
+        elif sm.gaussians is not None:
+            sm.num_gaussians = sm.gaussians.n
+    # Empty submaps with no region left disappear.
+    alive = {int(v) for v in np.unique(s.region_ids)}
+    for sid in [i for i, sm in s.submaps.items() if i not in alive and sm.num_gaussians == 0]:
+        del s.submaps[sid]
+        s.edges = {k: e for k, e in s.edges.items() if sid not in k}
+
+
+def move_out(s: HierarchyState, sid: int, own: np.ndarray, moved: np.ndarray) -> None:
+    """Move the Gaussians of inactive submap ``sid`` whose owner (``own``) changed (``moved``) to that owner."""
+    sm = s.submaps[sid]
+    if sm.gaussians is None:
+        raise ValueError(f"submap {sid} is active: its Gaussians are in the cache")
+    arrays = sm.gaussians.to_arrays()
+    for o in np.unique(own[moved]):
+        file_into(s, s.submaps[int(o)], {k: v[own == o] for k, v in arrays.items()})
+    keep = GaussianStore.from_arrays({k: v[~moved] for k, v in arrays.items()}, cell_size=s.cfg.hash_cell)
+    store_inactive(s, sm, keep)
+
+
+def file_into(s: HierarchyState, dst: Submap, part: dict[str, np.ndarray]) -> None:
+    """Add Gaussians to submap ``dst`` (the cache when active, else its compact store)."""
+    if dst.active:
+        s.cache.append(**part)
+        return
+    if dst.gaussians is not None and dst.gaussians.offloaded:
+        dst.gaussians.page_in()
+    n_new = len(part["mu"])
+    if n_new == 0:
+        return
+    # Handed over by a moved boundary, the newcomers may cover surfaces the submap saw too (from the other
+    # side of the old boundary): merge them with what it holds, so a surface seen from both sides of the
+    # old boundary is one layer of Gaussians, not two.
+    old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
+    arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part
+    store = GaussianStore.from_arrays(arrays, cell_size=s.cfg.hash_cell)
+    if s.hcfg.compact_on_deactivate:
+        maintain(store, compact_config(s), cursor=store.n - n_new, budget=n_new)
+    store_inactive(s, dst, store)

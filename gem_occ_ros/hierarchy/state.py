@@ -1,0 +1,149 @@
+"""The state every part of the hierarchical memory shares: the local cache, the submaps, the segmentation.
+
+Where the Gaussians are:
+
+- the **local cache** is one GaussianStore holding the Gaussians of the active submaps (those the current
+  evidence touches) and Gaussians not yet assigned to a room; fusion, free-space updates and maintenance
+  run on it only;
+- an **inactive submap** holds its Gaussians compactly (``CompactGaussians``), compacted by merge / prune
+  when it left the cache, possibly offloaded to disk under a memory budget.
+
+Every Gaussian is in exactly one place. Which submap owns a point is decided by the latest room
+segmentation of the map (:meth:`HierarchyState.owner`). Free space is partitioned the same way: the active
+free cache (a ``FreeSpaceCache``) covers the local window, an inactive submap keeps its free voxels as sorted
+compact arrays (``CompactFree``).
+
+The job modules (``integration``, ``paging``, ``resegment``, ``topology``, ``queries``, ``persistence``) are
+functions of a :class:`HierarchyState`; this module imports none of them.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.freespace import FreeSpaceCache
+from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.hierarchy.compact import CompactGaussians
+from gem_occ_ros.hierarchy.config import HierarchyConfig
+from gem_occ_ros.hierarchy.graph import GraphEdge
+from gem_occ_ros.hierarchy.segmentation import Segmentation
+from gem_occ_ros.hierarchy.submap import Submap
+
+__all__ = ["Event", "HierarchyState"]
+
+Event = tuple[str, int, tuple[int, ...]]
+"""(kind, submap id, other submap ids): ``deactivate``, ``offload``, ``coarsen``, ``split``, ``merge``."""
+
+
+@dataclass
+class HierarchyState:
+    """Everything the hierarchical memory holds; the job modules read and update it in place.
+
+    Attributes:
+        cfg: The core section (``mapper``) of the configuration.
+        hcfg: The ``hierarchy`` section.
+        cache: The local cache (Gaussians of the active submaps and of no submap yet).
+        free: The active free cache.
+        submaps: Submaps by id.
+        edges: Graph edges by (smaller id, larger id).
+        seg: The latest applied segmentation (None before the first).
+        pending: A segmentation computed on a period observation, applied on the next one.
+        decoded: Decoded stores of inactive submaps kept for point queries, by (submap id, id of its arrays).
+        seg_ids: Segmentation label -> submap id (0 = none).
+        region_keys: Sorted packed keys of the open voxels of the latest segmentation.
+        region_ids: Submap id of each of those voxels.
+        frames: Observations integrated.
+        new_free: Free voxels the cache gained since the last segmentation.
+        current: Submap of the camera (0 = none).
+        cursor: Maintenance cursor over the cache.
+        next_id: Id the next new submap gets.
+        last_cam: Camera position of the previous observation.
+        free_lo: (3,) lower bound of what the active free cache may hold (m).
+        free_hi: (3,) upper bound.
+        events: What happened to submaps, in order (for diagnostics and tests).
+        offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
+    """
+
+    cfg: CoreConfig
+    hcfg: HierarchyConfig
+    cache: GaussianStore
+    free: FreeSpaceCache
+    submaps: dict[int, Submap] = field(default_factory=dict)
+    edges: dict[tuple[int, int], GraphEdge] = field(default_factory=dict)
+    seg: Segmentation | None = None
+    pending: Segmentation | None = None
+    decoded: dict[tuple[int, int], tuple[CompactGaussians, GaussianStore]] = field(default_factory=dict)
+    seg_ids: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int32))
+    region_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    region_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int32))
+    frames: int = 0
+    new_free: int = 0
+    current: int = 0
+    cursor: int = 0
+    next_id: int = 1
+    last_cam: np.ndarray | None = None
+    free_lo: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
+    free_hi: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
+    events: list[Event] = field(default_factory=list)
+    offload_tmp: tempfile.TemporaryDirectory[str] | None = None
+
+    @classmethod
+    def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:
+        """An empty map with these configuration sections."""
+        return cls(cfg, hcfg, GaussianStore(cfg.hash_cell), FreeSpaceCache(cfg.free_voxel))
+
+    @property
+    def num_gaussians(self) -> int:
+        """Gaussians in the cache and in every inactive submap."""
+        return self.cache.n + sum(s.gaussians.n for s in self.submaps.values() if s.gaussians is not None)
+
+    @property
+    def active_ids(self) -> list[int]:
+        """Ids of the submaps in the cache, sorted."""
+        return sorted(i for i, s in self.submaps.items() if s.active)
+
+    def memory_bytes(self) -> int:
+        """Resident bytes: cache store, compact submaps, free cache and the segmentation bookkeeping."""
+        b = self.cache.memory_bytes() + self.free.memory_bytes()
+        b += sum(s.memory_bytes() for s in self.submaps.values())
+        b += self.region_keys.nbytes + self.region_ids.nbytes
+        if self.seg is not None:
+            b += self.seg.owner.nbytes
+        return int(b)
+
+    def owner(self, points: np.ndarray) -> np.ndarray:
+        """Submap id owning each (N, 3) point by the latest segmentation (0 = none yet)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.seg is None or len(pts) == 0:
+            return np.zeros(len(pts), dtype=np.int32)
+        lab = self.seg.lookup(pts)
+        return self.seg_ids[np.minimum(lab, len(self.seg_ids) - 1)]
+
+    def wall_ijk(self, mu: np.ndarray, logodds: np.ndarray) -> np.ndarray:
+        """Free-voxel indices (W, 3) of the Gaussians that are wall evidence for the segmentation."""
+        sel = logodds > self.hcfg.wall_min_logodds
+        if not sel.any():
+            return np.zeros((0, 3), np.int32)
+        ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
+        # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
+        return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
+
+    def reset_free_bounds(self, ijk: np.ndarray) -> None:
+        """Bounds of the active free cache from its voxel indices (M, 3)."""
+        if len(ijk):
+            lo, hi = column_minmax(ijk)
+            self.free_lo = lo * self.free.voxel
+            self.free_hi = (hi + 1) * self.free.voxel
+        else:
+            self.free_lo, self.free_hi = np.full(3, np.inf), np.full(3, -np.inf)
+
+    def forget_decoded(self, sid: int) -> None:
+        """Drop the decoded copies of submap ``sid`` kept for point queries (its compact arrays changed)."""
+        for key in [k for k in self.decoded if k[0] == sid]:
+            del self.decoded[key]
