@@ -17,15 +17,15 @@ from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, Quer
 
 if TYPE_CHECKING:
     from gem_occ_ros.config import MapperConfig
-    from gem_occ_ros.core.mapper import Mapper, load_map
+    from gem_occ_ros.mapper import Mapper, load_map
 
 __all__ = ["LocalEvidence", "Mapper", "MapperConfig", "Observation", "ObservationGroup", "QueryResult", "load_map"]
 __version__ = "0.1.0"
 
 _LAZY = {
     "MapperConfig": ("gem_occ_ros.config", "MapperConfig"),
-    "Mapper": ("gem_occ_ros.core.mapper", "Mapper"),
-    "load_map": ("gem_occ_ros.core.mapper", "load_map"),
+    "Mapper": ("gem_occ_ros.mapper", "Mapper"),
+    "load_map": ("gem_occ_ros.mapper", "load_map"),
 }
 
 

@@ -11,7 +11,6 @@ of the demo's own. Parts of the project that are not installed are reported as M
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import shutil
@@ -20,11 +19,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gem_occ_ros.errors import DataError
+
+if TYPE_CHECKING:
+    from gem_occ_ros.mapper import Mapper
 
 __all__ = ["add_arguments", "main", "run_demo"]
 
@@ -96,27 +98,6 @@ def ros_environment(domain_id: int | None = None) -> dict[str, str]:
     return env
 
 
-def _missing() -> list[str]:
-    need = {
-        "simulator": "gem_occ_ros.data.sim",
-        "sequence format": "gem_occ_ros.data.sequence",
-        "memory core": "gem_occ_ros.core.mapper",
-        "pipeline": "gem_occ_ros.pipeline",
-        "node": "gem_occ_ros.ros.node",
-        "node client": "gem_occ_ros.ros.client",
-        "rclpy": "rclpy",
-    }
-    out = []
-    for what, mod in need.items():
-        try:
-            found = importlib.util.find_spec(mod) is not None
-        except ModuleNotFoundError:
-            found = False
-        if not found:
-            out.append(f"{what} ({mod})")
-    return out
-
-
 class _Steps:
     """Prints one line per step with its wall time."""
 
@@ -168,12 +149,6 @@ def _sample_points(gt: Any, n: int, rng: np.random.Generator) -> tuple[np.ndarra
 
 def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     """Run every step; returns the summary (also written to ``out/summary.json``)."""
-    missing = _missing()
-    if missing:
-        print("[demo] MISSING parts of the project (the demo cannot run end to end yet):")
-        for m in missing:
-            print(f"[demo]   - {m}")
-        raise DataError(f"demo: missing {', '.join(missing)}")
     env = ros_environment()
     os.environ.update(
         {k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")}
@@ -184,9 +159,9 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from gem_occ_ros.bag.metrics import map_metrics
     from gem_occ_ros.bag.sequence import open_sequence, sequence_steps
     from gem_occ_ros.config import MapperConfig
-    from gem_occ_ros.core.mapper import load_map
     from gem_occ_ros.data.metrics import json_safe
     from gem_occ_ros.data.sim import PANO_FACES, simulate
+    from gem_occ_ros.mapper import load_map
     from gem_occ_ros.viz.map_picture import render_map_picture
 
     pano = bool(getattr(args, "pano", False))
@@ -401,12 +376,11 @@ def _graph_summary(graph: Any, markers: Any, count: int) -> dict[str, Any] | Non
     return out
 
 
-def _map_graph_summary(mapper: Any) -> dict[str, Any] | None:
+def _map_graph_summary(mapper: Mapper) -> dict[str, Any] | None:
     """The building graph stored in the saved map (None for a flat map)."""
-    fn = getattr(mapper, "submap_graph", None)
-    if not callable(fn):
+    g = mapper.submap_graph()
+    if g is None:
         return None
-    g = fn()
     return {
         "submaps": len(g.nodes),
         "edges": len(g.edges),

@@ -164,9 +164,9 @@ def _local_boxes(evs: list[list], k: int) -> list[tuple[np.ndarray, np.ndarray]]
 def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size, pano_size: int, voxel: float,
                  local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
     """Map one simulated building with both memories; returns the row of the table."""
-    from gem_occ_ros.core.mapper import Mapper
     from gem_occ_ros.data.metrics import observed_mask, occupancy_metrics
     from gem_occ_ros.hierarchy.memory import HierarchicalMemory
+    from gem_occ_ros.mapper import Mapper
 
     t0 = time.perf_counter()
     obs = _sequence(scene, seed, pano=pano, frames=frames, size=size, pano_size=pano_size)
@@ -178,21 +178,23 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     t_sim = time.perf_counter() - t0
 
     flat_cfg = replace(config, hierarchy=replace(config.hierarchy, enabled=False))
-    flat = Mapper(flat_cfg, predictor=object())
-    hier = HierarchicalMemory(config)
+    flat = Mapper(flat_cfg)
+    hier = Mapper(config)
+    if not isinstance(hier.memory, HierarchicalMemory):
+        raise InputError("bench building: the configuration's hierarchy is disabled (hierarchy.enabled: false)")
     f_ms, h_ms = [], []
     for group in evs:
         t = time.perf_counter()
         flat.integrate_evidence(group)
         f_ms.append(1e3 * (time.perf_counter() - t))
         t = time.perf_counter()
-        hier.integrate(group)
+        hier.integrate_evidence(group)
         h_ms.append(1e3 * (time.perf_counter() - t))
 
     floors_z = sorted({r.lo[2] for r in scene.rooms if r.kind != "stairwell"})
-    area = _explored_area(flat.free.arrays()["keys"], flat.free.voxel, floors_z)
+    area = _explored_area(flat.memory.flat_arrays()[1]["keys"], config.mapper.free_voxel, floors_z)
 
-    agree = _agreement(scene, hier, voxel)
+    agree = _agreement(scene, hier.memory, voxel)
     adj = _adjacency(scene, hier.submap_graph(), agree["room_of"], agree["rooms_seen"])
 
     lo, hi = scene.bounds(margin=0.1)
@@ -219,7 +221,7 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
 
     mb_flat = flat.memory_bytes() / 1e6
     mb_hier = hier.memory_bytes() / 1e6
-    hs = hier.stats()
+    hs = hier.stats()["hierarchy"]
     return {
         "building": label,
         "rooms": len(scene.rooms),

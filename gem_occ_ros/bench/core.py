@@ -18,9 +18,9 @@ import numpy as np
 
 from gem_occ_ros.bench.room import Frame, default_room, evidence_from_frame, room_sequence
 from gem_occ_ros.config import MapperConfig
-from gem_occ_ros.core.mapper import Mapper
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import NUM_CLASSES
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.types import LocalEvidence
 
 __all__ = ["add_arguments", "main", "run"]
@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for s in strides:
             m, gem = _gem(frames, s, args.skip, memory=args.memory)
             row: dict[str, Any] = {"size": f"{w}x{h}", "stride": s, "gem": gem, "gaussians": m.num_gaussians}
-            row["bytes_per_gaussian"] = m.store.bytes_per_gaussian()
+            row["bytes_per_gaussian"] = m.stats()["bytes_per_gaussian"]
             row["memory_mb"] = m.memory_bytes() / 1e6
             row["mb_per_m2_floor"] = row["memory_mb"] / max(_floor_area(frames, s, max_range), 1e-9)
             if not args.no_octomap:

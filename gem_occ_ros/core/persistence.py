@@ -3,14 +3,10 @@
 Layout (numpy ``.npz``, i.e. a zip of ``.npy`` arrays, all plain dtypes):
 
 - ``header_sha256``: ASCII hex SHA-256 of the header bytes;
-- ``header``: uint8 bytes of a UTF-8 JSON object ``{"format": "gem_occ_map", "version": 1,
-  "config": {...MapperConfig.to_dict()...}, "counts": {"gaussians": N, "free_voxels": M},
-  "state": {...mapper counters...}, "arrays": {name: {"dtype", "shape", "sha256"}}}``;
-- ``g_<field>`` for every per-Gaussian field of ``store.FIELDS`` (mu, cov, logodds, prob, weight, count,
-  free_count, stamp), N rows each;
-- ``h_cell_of``, ``h_next``, ``h_keys``, ``h_heads``: the store's spatial hash as it was, so neighbour lists
-  keep their order and a loaded map answers queries bit for bit as the saved one;
-- ``f_keys``, ``f_counts``, ``f_masks``: the occupied entries of the free-space cache.
+- ``header``: uint8 bytes of a UTF-8 JSON object ``{"format": "gem_occ_map", "version": 2, ...,
+  "arrays": {name: {"dtype", "shape", "sha256"}}}``; what else the header and the arrays hold is the
+  caller's (``gem_occ_ros.mapper`` writes the memory kind, the configuration and the memory's own state);
+- one ``.npy`` per named array.
 
 Every array's SHA-256 is in the header, so a truncated or altered file raises MapFormatError instead of
 loading a different map. Writing goes to a temporary file in the same folder, is fsynced, then renamed.
@@ -34,7 +30,8 @@ from gem_occ_ros.errors import MapFormatError
 __all__ = ["FORMAT", "VERSION", "read_map_file", "write_map_file"]
 
 FORMAT = "gem_occ_map"
-VERSION = 1
+VERSION = 2
+"""Version 2: each memory stores only its own arrays (version 1 hierarchical maps also held a flat copy)."""
 
 
 def _digest(a: np.ndarray) -> str:

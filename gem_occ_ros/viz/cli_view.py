@@ -17,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``gem-occ view``."""
-    from gem_occ_ros.core.mapper import load_map
+    from gem_occ_ros.mapper import load_map
     from gem_occ_ros.viz.map_picture import render_map_picture
 
     mapper = load_map(args.map)

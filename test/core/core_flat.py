@@ -7,5 +7,5 @@ from gem_occ_ros.hierarchy.config import HierarchyConfig
 
 
 def FLAT() -> MapperConfig:
-    """The flat (one-store) memory: these tests inspect ``m.store`` directly."""
+    """The flat (one-store) memory: these tests inspect ``m.memory.store`` directly."""
     return MapperConfig(hierarchy=HierarchyConfig(enabled=False))

@@ -8,7 +8,7 @@ import pytest
 from gem_occ_ros.bench.room import Box, Frame, Scene, evidence_from_frame, intrinsics, look_at
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
-from gem_occ_ros.core.mapper import Mapper
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import LocalEvidence
@@ -96,7 +96,7 @@ def test_floater_seen_through_is_removed():
         if i == 3:
             assert m.query(floater[None]).state[0] != STATE_OCCUPIED
     m.maintain()
-    near = np.linalg.norm(m.store.mu - floater, axis=1) < 0.1
+    near = np.linalg.norm(m.memory.store.mu - floater, axis=1) < 0.1
     assert near.sum() == 0
     assert m.query(floater[None]).state[0] == STATE_FREE
 
@@ -112,17 +112,17 @@ def test_box_hidden_behind_wall_stays_occupied(partition_scene):
     face = np.array([[3.7, y, z] for y in np.linspace(1.35, 1.65, 5) for z in np.linspace(0.1, 0.5, 5)])
     assert (m.query(face).state == STATE_OCCUPIED).all()
     lo, hi = [3.25, 1.25, -0.05], [3.75, 1.75, 0.65]
-    near = np.all((m.store.mu > lo) & (m.store.mu < hi), axis=1)
-    l_min = m.store.logodds[near].min()
+    near = np.all((m.memory.store.mu > lo) & (m.memory.store.mu < hi), axis=1)
+    l_min = m.memory.store.logodds[near].min()
     for f in _front_views(partition_scene):
         m.integrate_evidence([evidence_from_frame(f)])
     m.maintain()
     assert (m.query(face).state == STATE_OCCUPIED).all()
-    near = np.all((m.store.mu > lo) & (m.store.mu < hi), axis=1)
+    near = np.all((m.memory.store.mu > lo) & (m.memory.store.mu < hi), axis=1)
     # Never contradicted by the front views (merges may have combined some of them).
     assert near.sum() > 50
-    assert (m.store.free_count[near] == 0).all()
-    assert m.store.logodds[near].min() >= l_min - 1e-6
+    assert (m.memory.store.free_count[near] == 0).all()
+    assert m.memory.store.logodds[near].min() >= l_min - 1e-6
 
 
 def test_behind_first_hit_is_unknown_never_free(partition_scene):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.bench.room import Frame, evidence_from_frame, room_sequence
-from gem_occ_ros.core.mapper import Mapper
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_OCCUPIED
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup
@@ -51,7 +51,7 @@ def test_default_predictor_is_built_from_config(room_frames):
 def test_bad_observation_changes_nothing(room_frames):
     m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     m.integrate(_obs(room_frames[0]))
-    before = (m.num_gaussians, m.frames, m.store.logodds.copy())
+    before = (m.num_gaussians, m.frames, m.memory.store.logodds.copy())
     bad = _obs(room_frames[1])
     bad.T_world_cam = np.full((4, 4), np.nan)
     good = _obs(room_frames[2])
@@ -62,7 +62,7 @@ def test_bad_observation_changes_nothing(room_frames):
             [LocalEvidence(np.ones((2, 2)), np.ones((2, 2, 3)), np.ones((2, 2)), np.ones((2, 2)), np.eye(3), np.eye(4))]
         )
     assert (m.num_gaussians, m.frames) == before[:2]
-    np.testing.assert_array_equal(m.store.logodds, before[2])
+    np.testing.assert_array_equal(m.memory.store.logodds, before[2])
 
 
 def test_group_is_one_observation(room_frames):
@@ -75,7 +75,7 @@ def test_reset(room_frames):
     m = Mapper(FLAT(), predictor=DepthLabelPredictor())
     m.integrate(_obs(room_frames[0]))
     m.reset()
-    assert m.num_gaussians == 0 and m.frames == 0 and len(m.free) == 0
+    assert m.num_gaussians == 0 and m.frames == 0 and len(m.memory.free) == 0
     assert (m.query(np.zeros((3, 3))).state == 0).all()
 
 
@@ -129,4 +129,4 @@ def test_cached_precisions_match_the_covariances(room_frames):
     for f in room_frames[:6]:
         m.integrate_evidence(evidence_from_frame(f))
     m.maintain()
-    np.testing.assert_array_equal(m.store.prec, precisions(m.store.cov))
+    np.testing.assert_array_equal(m.memory.store.prec, precisions(m.memory.store.cov))

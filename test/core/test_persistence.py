@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gem_occ_ros.core.mapper import load_map
+from gem_occ_ros.mapper import load_map
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
 from gem_occ_ros.errors import MapFormatError
 
