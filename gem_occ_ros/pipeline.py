@@ -120,13 +120,13 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
 
 def _make_mapper(config: MapperConfig) -> Any:
     # Imported here: the core pulls in numba, which tests of the synchronizer never need.
-    from gem_occ_ros.core.mapper import Mapper
+    from gem_occ_ros.mapper import Mapper
 
     return Mapper(config)
 
 
 def _load_mapper(path: Path, current: Any) -> Any:
-    from gem_occ_ros.core.mapper import load_map
+    from gem_occ_ros.mapper import load_map
 
     # Keep the running predictor (weights already loaded); the map brings its own core configuration.
     predictor = getattr(current, "predictor", None)

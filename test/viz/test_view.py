@@ -12,7 +12,7 @@ from bag_synth import make_frames
 
 from gem_occ_ros.cli import main as cli
 from gem_occ_ros.config import MapperConfig
-from gem_occ_ros.core.mapper import Mapper
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.viz.map_picture import map_grid
 
 
