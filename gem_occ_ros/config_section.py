@@ -13,7 +13,7 @@ import typing
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, TypeVar
 
 import yaml
 
@@ -86,8 +86,6 @@ def _check_value(key: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any
 
 class ConfigSection:
     """Base of the config dataclasses: validation from nested dicts, flattening to ROS parameters."""
-
-    SECTION: ClassVar[str] = ""
 
     @classmethod
     def _hints(cls) -> dict[str, Any]:

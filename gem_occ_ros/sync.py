@@ -172,11 +172,6 @@ class StampSynchronizer:
         """Messages added, by ``camera/stream``."""
 
     # ------------------------------------------------------------------ input
-    @property
-    def clock_ns(self) -> int | None:
-        """Newest stamp seen on any stream (message time), or None before the first message."""
-        return self._clock
-
     def advance(self, stamp_ns: int, *, now: float | None = None) -> list[SyncedGroup]:
         """Move message time forward (e.g. on /tf) and retry the waiting frames."""
         self._tick(stamp_ns)

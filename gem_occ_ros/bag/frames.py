@@ -19,7 +19,6 @@ from rosbags.typesys.store import Typestore
 
 import msg_adapters as ma
 from gem_occ_ros.errors import DataError, InputError
-from gem_occ_ros.sync import INPUT_ORDER
 from gem_occ_ros.types import Observation, ObservationGroup
 
 __all__ = [
@@ -90,13 +89,6 @@ class CameraTopics:
             pose=_absolute(t.pose.format(**fmt)),
             frame_id=t.frame_id.format(**fmt),
         )
-
-    def stream_of(self, topic: str) -> str | None:
-        """Which input (``image``, ``camera_info``, ``depth``, ``semantic``, ``pose``) ``topic`` is, if any."""
-        for stream in INPUT_ORDER:
-            if getattr(self, stream) == topic:
-                return stream
-        return None
 
 
 @functools.cache

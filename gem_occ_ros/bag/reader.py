@@ -258,13 +258,6 @@ class BagReader:
         counts = [t.count for t in self.topics.values()]
         return None if any(c is None for c in counts) else sum(c for c in counts if c is not None)
 
-    def readable(self, topic: str) -> bool:
-        """True when messages of ``topic`` can be deserialized (known type, CDR)."""
-        info = self.topics.get(topic)
-        if info is None or self.types is None:
-            return False
-        return info.serialization_format == "cdr" and info.msgtype in self.types
-
     def _skip_once(self, topic: str, reason: str) -> None:
         if topic not in self._warned:
             self._warned.add(topic)

@@ -39,7 +39,7 @@ class GemOccClient:
     """Talks to ``gem_occ_node`` over DDS.
 
     Received outputs are kept in bounded deques (``clouds``, ``graphs``, ``graph_markers``: the latest
-    ``keep`` of each, newest last); ``cloud_count`` / ``graph_count`` / ``markers_count`` count all that arrived.
+    ``keep`` of each, newest last); ``cloud_count`` / ``graph_count`` count all that arrived.
 
     Args:
         cameras: Camera namespaces to publish for.
@@ -68,7 +68,7 @@ class GemOccClient:
         self.clouds: deque[PointCloud2] = deque(maxlen=keep)
         self.graphs: deque[SubmapGraph] = deque(maxlen=keep)
         self.graph_markers: deque[MarkerArray] = deque(maxlen=keep)
-        self.cloud_count = self.graph_count = self.markers_count = 0
+        self.cloud_count = self.graph_count = 0
         self.diagnostics: dict[str, str] = {}
         self.diag_count = 0
         self.node.create_subscription(PointCloud2, "gem_occ/occupied_voxels", self._on_cloud, map_output_qos())
@@ -119,7 +119,6 @@ class GemOccClient:
     def _on_markers(self, msg: MarkerArray) -> None:
         with self._lock:
             self.graph_markers.append(msg)
-            self.markers_count += 1
 
     def latest_cloud(self) -> PointCloud2 | None:
         """The last occupied_voxels cloud received (None before any)."""
