@@ -13,6 +13,23 @@ from gem_occ_ros.bag.reader import BagReader
 from gem_occ_ros.errors import DataError
 
 REAL_ROOTS = ("rosbag2_test_bags", "rerun_rosbag2_humble_mcap", "evo_testdata")
+_RESOURCES = "rosbag2_test_bags/rosbag2_py/test/resources"
+# The real-data files the spot checks below count on: with any of them absent the data set is incomplete.
+REAL_FILES = (
+    "rerun_rosbag2_humble_mcap/crates/store/re_data_loader/tests/assets/rosbag2_2025_09_10-13_03_56_0.mcap",
+    "evo_testdata/test/data/nav2_turtlebot.mcap",
+    "evo_testdata/test/data/tf_example/metadata.yaml",
+    "evo_testdata/test/data/tf_example/tf_example.db3",
+    f"{_RESOURCES}/sqlite3/wbag/metadata.yaml",
+    *(f"{_RESOURCES}/sqlite3/wbag/wbag_{i}.db3" for i in range(5)),
+    *(f"{_RESOURCES}/mcap/reindex_test_bags/multiple_files/multiple_files_{i}.mcap" for i in range(3)),
+    "rosbag2_test_bags/rosbag2_tests/resources/mcap/wrong_rmw_test/metadata.yaml",
+    "rosbag2_test_bags/rosbag2_tests/resources/mcap/wrong_rmw_test/wrong_rmw_test_0.mcap",
+    "rosbag2_test_bags/rosbag2_transport/test/resources/sqlite3/test_bag_for_seek/metadata.yaml",
+    "rosbag2_test_bags/rosbag2_transport/test/resources/sqlite3/test_bag_for_seek/test_bag_for_seek_0.db3",
+    "rosbag2_test_bags/ros2bag/test/resources/empty_bag/metadata.yaml",
+    "rosbag2_test_bags/ros2bag/test/resources/empty_bag/empty_bag_0.db3",
+)
 SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 
 
@@ -128,6 +145,9 @@ def _real_bags(realdata: Path) -> list[Path]:
 
 
 def test_every_real_bag_opens(realdata):
+    missing = [name for name in REAL_FILES if not (realdata / name).is_file()]
+    if missing:
+        pytest.skip(f"real data incomplete: {len(missing)} file(s) absent under {realdata}, first {missing[0]}")
     bags = _real_bags(realdata)
     assert len(bags) >= 60
     results = {}
