@@ -48,7 +48,7 @@ CONVENTIONS = {
     "world": "metres; simulator worlds are z-up; converted real data keep their source world frame",
     "intrinsics": "3x3 pinhole K, pixel centres at integer coordinates",
     "depth": "uint16 PNG, millimetres along the optical axis, 0 = invalid",
-    "semantic": "uint8 PNG, 0 empty, 1..11 classes, 255 unknown (CONTRACT.md label table)",
+    "semantic": "uint8 PNG, 0 empty, 1..11 classes, 255 unknown (label table in docs/interfaces.md)",
     "grid": "world-axis aligned; voxel (i,j,k) centre = origin + (i+0.5, j+0.5, k+0.5) * voxel_size; arrays [i,j,k]",
     "target": "occupied [i,j,k,l] uint16; visible/valid masks bit-packed (np.packbits of C-order ravel)",
 }

@@ -11,8 +11,6 @@ In every mode the evidence is on the observation's pixel grid (same H, W, K).
 
 from __future__ import annotations
 
-# gem_occ_ros.config imports every section at its end; loading it first keeps that cycle one-way.
-import gem_occ_ros.config  # noqa: F401
 from gem_occ_ros.predictor.base import LocalPredictor, Predictor, labels_to_evidence
 from gem_occ_ros.predictor.config import PredictorConfig
 from gem_occ_ros.predictor.oracle import OraclePredictor

@@ -1,4 +1,4 @@
-"""BagReader on our own bags (split, no metadata.yaml, damaged) and on every real bag in ../shared/realdata."""
+"""BagReader on our own bags (split, no metadata.yaml, damaged) and on every real bag of the ``realdata`` fixture."""
 
 from __future__ import annotations
 

@@ -107,7 +107,7 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
 
     state, p_occ_pts = check_map(client)
 
-    # Box query: shape and flat index (i*ny + j)*nz + k as CONTRACT.md, checked against point queries.
+    # Box query: shape and flat index (i*ny + j)*nz + k as docs/interfaces.md, checked against point queries.
     lo, hi, res = np.array([0.0, 0.0, 0.0]), np.array([5.0, 4.0, 2.6]), 0.2
     rb = client.query_box(lo, hi, res)
     assert rb.success, rb.message
