@@ -66,7 +66,7 @@ class CompactGaussians:
     def from_arrays(cls, arrays: dict[str, np.ndarray], *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
         """Encode full-precision field arrays (as ``GaussianStore.arrays``), in the order of their x centre."""
         order = np.argsort(arrays["mu"][:, 0], kind="stable")
-        a = {k: np.asarray(arrays[k], dtype=FIELDS[k][1])[order] for k in FIELDS}
+        a: dict[str, np.ndarray] = {k: np.asarray(arrays[k], dtype=FIELDS[k][1])[order] for k in FIELDS}
         anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
         encoded = _encode(a, anchor) if float16 else None
         if encoded is None:

@@ -118,7 +118,9 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
 def flat_arrays(s: HierarchyState) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """(Gaussian fields of the cache and every inactive submap, the merged free arrays of the whole map)."""
     parts = [s.cache.arrays()] + [sm.gaussians.to_arrays() for sm in s.submaps.values() if sm.gaussians is not None]
-    gaussians = {k: np.concatenate([p[k] for p in parts]).astype(dt) for k, (_, dt) in FIELDS.items()}
+    gaussians: dict[str, np.ndarray] = {
+        k: np.concatenate([p[k] for p in parts]).astype(dt) for k, (_, dt) in FIELDS.items()
+    }
     free = FreeSpaceCache.from_arrays(s.free.arrays(), voxel=s.free.voxel)
     for sm in s.submaps.values():
         if sm.free is not None:

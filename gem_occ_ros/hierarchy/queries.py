@@ -80,11 +80,10 @@ def _query_accumulated(s: HierarchyState, pts: np.ndarray, near: list[Submap]) -
     n = len(pts)
     sums = point_sums(n, FIELDS["prob"][0][0])
     m = s.hcfg.query_margin
-    sources: list[tuple[GaussianStore, np.ndarray | None, np.ndarray | None]] = [(s.cache, None, None)]
-    sources += [(decoded(s, sm), sm.lo - m, sm.hi + m) for sm in near]
-    for store, lo, hi in sources:
-        idx = np.arange(n) if lo is None else np.flatnonzero(in_box(pts, lo, hi))
-        accumulate_point_sums(store, pts, idx, s.cfg, sums)
+    stores = [decoded(s, sm) for sm in near]
+    accumulate_point_sums(s.cache, pts, np.arange(n), s.cfg, sums)
+    for sm, store in zip(near, stores):
+        accumulate_point_sums(store, pts, np.flatnonzero(in_box(pts, sm.lo - m, sm.hi + m)), s.cfg, sums)
     state, label, p_occ, lprob = finish_sums(sums, np.zeros(n, bool), s.cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
 
