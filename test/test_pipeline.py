@@ -10,44 +10,34 @@ import pytest
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import InputError
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.pipeline import MappingPipeline, RateLimitedLog
+from gem_occ_ros.predictor.oracle import OraclePredictor
 from gem_occ_ros.ros.feed import BoxRoom, frame_messages
-from gem_occ_ros.types import ObservationGroup, QueryResult
+from gem_occ_ros.sync import PUBLISH_ORDER
+from gem_occ_ros.types import LocalEvidence, Observation
 
 pytest.importorskip("sensor_msgs.msg")  # the messages are built as rclpy messages (no DDS involved)
 
 ROOM = BoxRoom(width=64, height=48)
 
 
-class FakeMapper:
-    """Records what it integrates; optionally slow, to test locking."""
+class RecordingPredictor(OraclePredictor):
+    """The oracle predictor, recording every observation the mapper hands it; optionally slow or failing."""
 
-    def __init__(self, delay: float = 0.0) -> None:
-        self.items: list = []
-        self.delay = delay
-        self.half = False
-        self.num_gaussians = 0
+    def __init__(self, *, delay: float = 0.0, fail: bool = False) -> None:
+        super().__init__()
+        self.seen: list[Observation] = []
+        self.started = threading.Event()
+        self.delay, self.fail = delay, fail
 
-    def integrate(self, obs) -> None:
-        self.half = True  # a reader holding the map lock must never see this
+    def predict(self, obs: Observation) -> LocalEvidence:
+        self.started.set()
+        if self.fail:
+            raise RuntimeError("this predictor always fails")
         time.sleep(self.delay)
-        self.items.append(obs)
-        self.num_gaussians += 10
-        self.half = False
-
-    def query(self, points):
-        assert not self.half, "query saw a half-integrated map"
-        n = len(points)
-        return QueryResult(
-            np.zeros(n, np.uint8), np.zeros(n, np.uint8), np.zeros(n, np.float32), np.zeros(n, np.float32)
-        )
-
-    def memory_bytes(self) -> int:
-        return 1000 * self.num_gaussians
-
-    def reset(self) -> None:
-        self.items.clear()
-        self.num_gaussians = 0
+        self.seen.append(obs)
+        return super().predict(obs)
 
 
 def config(**node) -> MapperConfig:
@@ -57,9 +47,23 @@ def config(**node) -> MapperConfig:
     return cfg
 
 
+def flat_mapper(predictor: RecordingPredictor | None = None) -> Mapper:
+    """A real Mapper over the flat memory (small and fast), with ``predictor`` (default: a recording one)."""
+    cfg = MapperConfig()
+    cfg.hierarchy.enabled = False
+    return Mapper(cfg, predictor=predictor or RecordingPredictor())
+
+
+def seen(m: Mapper) -> list[Observation]:
+    """The observations the mapper integrated, in order (its predictor saw each once)."""
+    predictor = m.predictor
+    assert isinstance(predictor, RecordingPredictor)
+    return predictor.seen
+
+
 def feed(p: MappingPipeline, obs, *, camera: str = "camera", skip=(), **kw) -> None:
     msgs = frame_messages(obs, **kw)
-    for stream in ("camera_info", "pose", "depth", "semantic", "image"):
+    for stream in PUBLISH_ORDER:
         if stream in msgs and stream not in skip:
             p.on_stream(camera, stream, msgs[stream])
 
@@ -69,14 +73,14 @@ def frames(n: int):
 
 
 def test_topic_mode_frames_reach_the_mapper_with_their_data():
-    fake = FakeMapper()
-    p = MappingPipeline(config(), mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(config(), mapper=m, realtime=False)
     seq = frames(3)
     for o in seq:
         feed(p, o)
     assert p.drain() >= 0
-    assert [o.stamp for o in fake.items] == pytest.approx([o.stamp for o in seq], abs=1e-9)
-    got, want = fake.items[1], seq[1]
+    assert [o.stamp for o in seen(m)] == pytest.approx([o.stamp for o in seq], abs=1e-9)
+    got, want = seen(m)[1], seq[1]
     np.testing.assert_array_equal(got.rgb, want.rgb)
     np.testing.assert_allclose(got.depth, want.depth)
     np.testing.assert_array_equal(got.semantic, want.semantic)
@@ -84,16 +88,17 @@ def test_topic_mode_frames_reach_the_mapper_with_their_data():
     np.testing.assert_allclose(got.T_world_cam, want.T_world_cam, atol=1e-9)
     st = p.stats()
     assert st.integrated == 3 and st.dropped == 0 and st.received["camera/image"] == 3
-    assert st.num_gaussians == 30 and st.memory_mb == pytest.approx(0.03)
+    assert st.num_gaussians == m.num_gaussians > 0 and st.memory_mb == pytest.approx(m.memory_bytes() / 1e6)
+    assert st.map_version == 3 and m.frames == 3
 
 
 def test_depth_16uc1_and_missing_semantic():
-    fake = FakeMapper()
-    p = MappingPipeline(config(stream_idle_timeout=0.0), mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(config(stream_idle_timeout=0.0), mapper=m, realtime=False)
     o = ROOM.observation(0, 4)
     feed(p, o, depth_encoding="16UC1", semantic=False)
     p.drain()
-    (got,) = fake.items
+    (got,) = seen(m)
     assert got.semantic is None
     np.testing.assert_allclose(got.depth, np.round(o.depth * 1000) / 1000, atol=1e-6)
 
@@ -102,19 +107,19 @@ def test_rosbags_messages_work_like_rclpy_ones():
     typestore = pytest.importorskip("rosbags.typesys").get_typestore(
         pytest.importorskip("rosbags.typesys").Stores.ROS2_JAZZY
     )
-    fake = FakeMapper()
-    p = MappingPipeline(config(), mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(config(), mapper=m, realtime=False)
     seq = frames(2)
     for o in seq:
         feed(p, o, msg_type=typestore)
     p.drain()
-    assert len(fake.items) == 2
-    np.testing.assert_array_equal(fake.items[0].rgb, seq[0].rgb)
+    assert len(seen(m)) == 2
+    np.testing.assert_array_equal(seen(m)[0].rgb, seq[0].rgb)
 
 
 def test_pose_in_another_frame_is_dropped_and_counted():
     warnings: list[str] = []
-    p = MappingPipeline(config(), mapper=FakeMapper(), realtime=False, on_warning=warnings.append)
+    p = MappingPipeline(config(), mapper=flat_mapper(), realtime=False, on_warning=warnings.append)
     feed(p, ROOM.observation(0, 2), map_frame="odom")
     p.drain()
     assert p.stats().drops == {"bad_message": 1}
@@ -134,17 +139,17 @@ def tf_chain(p: MappingPipeline, seq, *, static: bool = True):
 def test_tf_mode_poses_from_a_chain_interpolated():
     cfg = config()
     cfg.pose_source = "tf"
-    fake = FakeMapper()
-    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(cfg, mapper=m, realtime=False)
     seq = frames(4)
     # TF only at frames 0 and 2 (and 3): frame 1's pose is interpolated between them.
     tf_chain(p, [seq[0], seq[2], seq[3]])
     for o in seq:
         feed(p, o, skip=("pose",))
     p.drain()
-    assert len(fake.items) == 4
-    np.testing.assert_allclose(fake.items[2].T_world_cam, seq[2].T_world_cam, atol=1e-9)
-    T1 = fake.items[1].T_world_cam
+    assert len(seen(m)) == 4
+    np.testing.assert_allclose(seen(m)[2].T_world_cam, seq[2].T_world_cam, atol=1e-9)
+    T1 = seen(m)[1].T_world_cam
     mid = 0.5 * (seq[0].T_world_cam[:3, 3] + seq[2].T_world_cam[:3, 3])
     np.testing.assert_allclose(T1[:3, 3], mid, atol=1e-9)
 
@@ -152,22 +157,22 @@ def test_tf_mode_poses_from_a_chain_interpolated():
 def test_tf_arriving_after_the_image_is_waited_for():
     cfg = config()
     cfg.pose_source = "tf"
-    fake = FakeMapper()
-    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(cfg, mapper=m, realtime=False)
     seq = frames(2)
     for o in seq:
         feed(p, o, skip=("pose",))
-    assert fake.items == []  # late TF: the frames wait, nothing is dropped
+    assert seen(m) == []  # late TF: the frames wait, nothing is dropped
     tf_chain(p, seq)
     p.drain()
-    assert len(fake.items) == 2 and p.stats().dropped == 0
+    assert len(seen(m)) == 2 and p.stats().dropped == 0
 
 
 def test_missing_tf_is_dropped_with_one_rate_limited_warning():
     cfg = config(sync_timeout=0.1)
     cfg.pose_source = "tf"
     warnings: list[str] = []
-    p = MappingPipeline(cfg, mapper=FakeMapper(), realtime=False, on_warning=warnings.append)
+    p = MappingPipeline(cfg, mapper=flat_mapper(), realtime=False, on_warning=warnings.append)
     for o in frames(6):
         feed(p, o, skip=("pose",))
     p.drain()
@@ -178,58 +183,61 @@ def test_missing_tf_is_dropped_with_one_rate_limited_warning():
 
 def test_realtime_drop_oldest_and_keep_latest():
     seq = frames(5)
-    fake = FakeMapper()
-    p = MappingPipeline(config(queue_size=2), mapper=fake)
+    m = flat_mapper()
+    p = MappingPipeline(config(queue_size=2), mapper=m)
     for o in seq:
         feed(p, o)
     st = p.stats()
     assert st.drops == {"queue_full": 3} and st.queue_length == 2
     p.drain()
-    assert [o.stamp for o in fake.items] == pytest.approx([seq[3].stamp, seq[4].stamp], abs=1e-9)
+    assert [o.stamp for o in seen(m)] == pytest.approx([seq[3].stamp, seq[4].stamp], abs=1e-9)
 
-    fake = FakeMapper()
-    p = MappingPipeline(config(queue_policy="keep_latest"), mapper=fake)
+    m = flat_mapper()
+    p = MappingPipeline(config(queue_policy="keep_latest"), mapper=m)
     for o in seq:
         feed(p, o)
     assert p.stats().drops == {"superseded": 4}
     p.drain()
-    assert [o.stamp for o in fake.items] == pytest.approx([seq[4].stamp], abs=1e-9)
+    assert [o.stamp for o in seen(m)] == pytest.approx([seq[4].stamp], abs=1e-9)
 
 
 def test_offline_back_pressure_never_drops():
-    fake = FakeMapper()
-    p = MappingPipeline(config(queue_size=1), mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(config(queue_size=1), mapper=m, realtime=False)
     for o in frames(5):
         feed(p, o)
     p.drain()
-    assert len(fake.items) == 5 and p.stats().dropped == 0
+    assert len(seen(m)) == 5 and p.stats().dropped == 0
 
 
 def test_multi_camera_group():
     cfg = config()
     cfg.cameras = ["front", "back"]
-    fake = FakeMapper()
-    p = MappingPipeline(cfg, mapper=fake, realtime=False)
+    m = flat_mapper()
+    p = MappingPipeline(cfg, mapper=m, realtime=False)
     seq = frames(2)
     for o in seq:
         feed(p, o, camera="front")
         feed(p, o, camera="back")
     p.drain()
-    assert len(fake.items) == 2
-    assert isinstance(fake.items[0], ObservationGroup)
-    assert [o.camera for o in fake.items[0]] == ["front", "back"]
+    # Two integrations (one group per stamp), each of both cameras in the order of ``cameras``.
+    assert m.frames == 2 and p.stats().integrated == 2
+    assert [o.camera for o in seen(m)] == ["front", "back", "front", "back"]
+    assert seen(m)[0].stamp == seen(m)[1].stamp != seen(m)[2].stamp
 
 
 def test_queries_wait_for_the_frame_in_flight():
-    fake = FakeMapper(delay=0.2)
-    p = MappingPipeline(config(), mapper=fake)
+    slow = RecordingPredictor(delay=0.2)
+    m = flat_mapper(slow)
+    p = MappingPipeline(config(), mapper=m)
     feed(p, ROOM.observation(0, 1))
     worker = threading.Thread(target=p.process_next)
     worker.start()
-    time.sleep(0.05)  # the worker is inside integrate now
-    p.query(np.zeros((3, 3)))  # FakeMapper asserts it never sees the half state
+    assert slow.started.wait(10)  # the worker is inside integrate now
+    p.query(np.zeros((3, 3)))
+    assert m.frames == 1  # the query waited for the whole frame, not a half-integrated map
     worker.join()
-    assert len(fake.items) == 1
+    assert len(seen(m)) == 1
 
 
 def test_rate_limited_log():
@@ -245,8 +253,8 @@ def test_rate_limited_log():
 
 
 def test_reset_discards_queued_frames():
-    fake = FakeMapper()
-    p = MappingPipeline(config(), mapper=fake)
+    m = flat_mapper()
+    p = MappingPipeline(config(), mapper=m)
     feed(p, ROOM.observation(0, 1))
     p.reset()
     assert p.stats().drops == {"reset": 1} and p.stats().queue_length == 0
@@ -285,21 +293,31 @@ def test_real_mapper_replay_is_deterministic_and_matches_ground_truth():
 
 
 def test_submap_graph_single_submap_then_the_hierarchy_graph():
-    from types import SimpleNamespace
-
-    fake = FakeMapper()
-    p = MappingPipeline(config(), mapper=fake, realtime=False)
-    submaps, edges, active = p.submap_graph()
+    p = MappingPipeline(config(), mapper=flat_mapper(), realtime=False)
+    submaps, edges, active = p.submap_graph()  # the flat memory has no graph: one submap spanning the map
     assert [s.id for s in submaps] == [0] and edges == [] and active == 0
-    node = SimpleNamespace(id=3, bounds_min=(0, 0, 0), bounds_max=(1, 2, 3), num_gaussians=5, active=True)
-    edge = SimpleNamespace(from_id=3, to_id=4, doorway=(1, 1, 0), traversals=2)
-    fake.submap_graph = lambda: SimpleNamespace(nodes=[node], edges=[edge], active_submap=3)
+    assert submaps[0].active and submaps[0].num_gaussians == 0
+
+    # The two-room warm-up scene maps into two room submaps joined at the door.
+    from gem_occ_ros.pipeline.warm_up import warm_up_config, warm_up_steps
+
+    m = Mapper(warm_up_config(MapperConfig()))
+    for step in warm_up_steps():
+        if not isinstance(step, str):
+            m.integrate(step)
+    graph = m.submap_graph()
+    assert graph is not None and len(graph.nodes) == 2 and len(graph.edges) == 1
+    p = MappingPipeline(config(), mapper=m, realtime=False)
     submaps, edges, active = p.submap_graph()
-    assert submaps == [node] and edges == [edge] and active == 3
+    assert [s.to_dict() for s in submaps] == [s.to_dict() for s in graph.nodes]
+    assert edges == graph.edges and active == graph.active_submap
+    assert [s.id for s in p.submaps()] == [s.id for s in graph.nodes]
     p.config.node.publish_scope = "submap"
     lo, hi = p.publish_box()
-    np.testing.assert_allclose(lo, [-0.05, -0.05, -0.05])
-    np.testing.assert_allclose(hi, [1.05, 2.05, 3.05])
+    res = p.config.node.publish_resolution
+    node = graph.node(active)
+    np.testing.assert_allclose(lo, np.asarray(node.bounds_min) - res)
+    np.testing.assert_allclose(hi, np.asarray(node.bounds_max) + res)
 
 
 _KERNELS_AFTER_WARM_UP = r"""
@@ -331,7 +349,7 @@ for g in groups:
     with p.locked_mapper() as m:
         m.integrate(g)
 with p.locked_mapper() as m:
-    events = [e[0] for e in m.hierarchy.events]
+    events = [e[0] for e in m.memory.events]
 lo, hi = scene.bounds()
 p.query(np.random.default_rng(0).uniform(lo, hi, (2000, 3)))
 p.query_box(lo, hi, 0.1)
@@ -371,14 +389,14 @@ def test_warm_up_compiles_every_kernel_a_multi_room_run_uses(tmp_path):
 
 def test_warm_up_of_a_mapper_that_cannot_is_a_warning_not_an_error():
     warnings: list[str] = []
-    p = MappingPipeline(config(), mapper=FakeMapper(), on_warning=warnings.append)
+    p = MappingPipeline(config(), mapper=flat_mapper(RecordingPredictor(fail=True)), on_warning=warnings.append)
     assert p.warm_up() >= 0.0
     assert len(warnings) == 1 and "warm-up failed" in warnings[0]
     assert p.stats().integrated == 0 and p.map_version == 0  # the real map is untouched
 
 
 def test_box_cells_of_huge_boxes_is_counted_or_refused():
-    p = MappingPipeline(config(), mapper=FakeMapper())
+    p = MappingPipeline(config(), mapper=flat_mapper())
     assert p.box_cells(np.zeros(3), np.array([6.0, 4.0, 2.5]), 0.05) == 120 * 80 * 50
     # 1e306 x 1e6 x 1e6 cells: more than a float holds, still counted exactly (and refused by any limit).
     assert p.box_cells(np.zeros(3), np.array([1e300, 1.0, 1.0]), 1e-6) > 10**317

@@ -1,0 +1,282 @@
+"""The map behind the pipeline's lock: integrating, queries as the node's services ask them, the published
+cloud's box, the building graph, and save / load / reset.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.errors import InputError
+from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
+from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
+from gem_occ_ros.types import Observation, ObservationGroup, QueryResult
+
+if TYPE_CHECKING:
+    from gem_occ_ros.mapper import Mapper
+
+__all__ = ["Box", "MapAccess", "SubmapGraph"]
+
+Box = tuple[np.ndarray, np.ndarray]
+"""(min, max) corners (3,) float64 of an axis-aligned box in the map frame."""
+SubmapGraph = tuple[list[SubmapNode], list[GraphEdge], int]
+"""(submaps, edges, active submap id) as the node publishes them."""
+
+
+def _unique_cells(ijk: np.ndarray) -> np.ndarray:
+    """Rows of the (N, 3) non-negative cell indices ``ijk``, deduplicated in lexicographic order.
+
+    Same result as ``np.unique(ijk, axis=0)``, which sorts rows as void records: 92 ms for 48k rows against
+    8 ms for one int64 key per row (measured on the 225k-Gaussian demo map), in the publish timer, where it
+    also holds the GIL the integrating worker needs.
+    """
+    # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+    from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+
+    # Packed keys sort x-major like the rows do, within their range of ±2^20 cells.
+    if ijk.shape[0] == 0 or int(ijk.max()) >= 1 << 20:
+        return np.unique(ijk.reshape(-1, 3), axis=0)
+    return unpack_keys(np.unique(pack_keys(ijk)))
+
+
+def _no_voxels() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.float32)
+
+
+class MapAccess:
+    """The Mapper and :attr:`lock`, held while the map changes or is read: queries never see a half-integrated
+    frame.
+
+    Args:
+        config: The whole configuration (map_frame, pose_source and the ``node`` section are used here).
+        mapper: The map.
+        tf: The TF buffer that points in other frames are transformed with, read under ``tf_lock``.
+        tf_lock: The lock of the TF buffer (the pipeline's input lock).
+    """
+
+    def __init__(self, config: MapperConfig, *, mapper: Mapper, tf: TransformBuffer, tf_lock: threading.RLock) -> None:
+        self.config = config
+        self.lock = threading.RLock()
+        self._mapper = mapper
+        self._tf, self._tf_lock = tf, tf_lock
+        self._version = 0
+
+    # ------------------------------------------------------------------ the map itself
+    @property
+    def mapper(self) -> Mapper:
+        """The current Mapper (replaced by :meth:`load`); hold :attr:`lock` while using it."""
+        return self._mapper
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[Mapper]:
+        """``with access.locked() as m:`` — the Mapper, with no integrate running meanwhile."""
+        with self.lock:
+            yield self._mapper
+
+    @property
+    def version(self) -> int:
+        """Increments whenever the map changes."""
+        return self._version
+
+    def integrate(self, item: Observation | ObservationGroup) -> None:
+        """Integrate one frame (errors propagate; the map is unchanged on a bad observation)."""
+        with self.lock:
+            self._mapper.integrate(item)
+            self._version += 1
+
+    def size(self) -> tuple[int, float]:
+        """(Gaussians, memory in MB) of the map."""
+        with self.lock:
+            return self._mapper.num_gaussians, self._mapper.memory_bytes() / 1e6
+
+    def save(self, path: str | Path) -> None:
+        """Save the map (consistent: no integrate runs while writing)."""
+        with self.lock:
+            self._mapper.save(Path(path))
+
+    def load(self, path: str | Path) -> None:
+        """Replace the map by the one in ``path``, keeping the running predictor; on any error the map is kept."""
+        from gem_occ_ros.mapper import load_map
+
+        # Outside the lock: a bad file never touches the map. The predictor's weights are already loaded.
+        new = load_map(Path(path), predictor=self._mapper.predictor)
+        with self.lock:
+            self._mapper = new
+            self._version += 1
+
+    def reset(self) -> None:
+        """Empty the map."""
+        with self.lock:
+            self._mapper.reset()
+            self._version += 1
+
+    # ------------------------------------------------------------------ queries
+    def transform_to_map(self, points: np.ndarray, frame_id: str, stamp_ns: int = 0) -> np.ndarray:
+        """Points (N, 3) in ``frame_id`` at ``stamp_ns`` (0 = latest) to the map frame via the TF buffer.
+
+        Raises:
+            InputError: the frame is not the map frame and no transform is available.
+        """
+        frame_id = frame_id.lstrip("/")
+        if frame_id in ("", self.config.map_frame):
+            return points
+        if self.config.pose_source != "tf":
+            raise InputError(
+                f"frame {frame_id!r} is not the map frame {self.config.map_frame!r}, and without pose_source: tf "
+                "the node keeps no TF buffer; send points in the map frame"
+            )
+        with self._tf_lock:
+            try:
+                T = self._tf.lookup(self.config.map_frame, frame_id, stamp_ns or None)
+            except TransformError as exc:
+                raise InputError(f"cannot transform from {frame_id!r}: {exc}") from exc
+        return points @ T[:3, :3].T + T[:3, 3]
+
+    def query(self, points: np.ndarray, *, frame_id: str = "", stamp_ns: int = 0) -> QueryResult:
+        """Occupancy at (N, 3) points given in ``frame_id`` (empty = map frame)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        pts = self.transform_to_map(pts, frame_id, stamp_ns)
+        with self.lock:
+            return self._mapper.query(pts)
+
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, frame_id: str = "", stamp_ns: int = 0
+    ) -> tuple[tuple[int, int, int], QueryResult]:
+        """Dense box query; cell (i, j, k) has centre bbox_min + (i+0.5, j+0.5, k+0.5) * resolution.
+
+        A box in another frame is axis-aligned in that frame; its cell centres are transformed and queried.
+        """
+        frame_id = frame_id.lstrip("/")
+        if frame_id in ("", self.config.map_frame):
+            with self.lock:
+                shape, res = self._mapper.query_box(
+                    np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution
+                )
+            return (int(shape[0]), int(shape[1]), int(shape[2])), res
+        # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+        from gem_occ_ros.core.query import box_centres, box_shape
+
+        shape = box_shape(bbox_min, bbox_max, resolution)
+        centres = box_centres(np.asarray(bbox_min, float), shape, resolution)
+        return shape, self.query(centres, frame_id=frame_id, stamp_ns=stamp_ns)
+
+    @staticmethod
+    def box_cells(bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> int:
+        """Cells a box query would have (for size limits before any allocation)."""
+        if not (np.isfinite(resolution) and resolution > 0):
+            raise InputError(f"resolution: must be positive, got {resolution}")
+        ext = np.asarray(bbox_max, float) - np.asarray(bbox_min, float)
+        if not np.all(np.isfinite(ext)) or np.any(ext <= 0):
+            raise InputError(f"bbox_max {list(bbox_max)} must exceed bbox_min {list(bbox_min)} on every axis")
+        with np.errstate(over="ignore"):
+            per_axis = np.maximum(np.ceil(ext / resolution - 1e-6), 1)
+        if not np.all(np.isfinite(per_axis)):
+            raise InputError(
+                f"box {list(bbox_min)} .. {list(bbox_max)} at {resolution:g} m has more cells than can be counted"
+            )
+        return math.prod(int(v) for v in per_axis)  # exact: a float product overflows for huge boxes
+
+    # ------------------------------------------------------------------ outputs
+    def bounds(self) -> Box | None:
+        """(min, max) corners of the map, or None while it is empty."""
+        with self.lock:
+            b = self._mapper.bounds()
+        if b is None:
+            return None
+        lo, hi = (np.asarray(v, dtype=np.float64).reshape(3) for v in b)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(hi < lo):
+            return None
+        return lo, hi
+
+    def publish_box(self, camera: np.ndarray | None) -> Box | None:
+        """The box of ``node.publish_scope`` (cropped to ``node.max_publish_cells``), or None if nothing to show.
+
+        Args:
+            camera: T_map_cam of the newest frame (the centre of the ``local`` scope and of the crop), or None.
+        """
+        nc = self.config.node
+        res = nc.publish_resolution
+        centre = None if camera is None else camera[:3, 3]
+        box = None
+        if nc.publish_scope in ("map", "submap"):
+            box = self._submap_box() if nc.publish_scope == "submap" else None
+            box = box or self.bounds()
+            if box is not None:
+                box = (box[0] - res, box[1] + res)  # a margin so the boundary cells are whole
+        if box is None and centre is not None:
+            r = nc.local_radius
+            box = (centre - r, centre + r)
+        if box is None:
+            return None
+        lo, hi = box
+        cells = self.box_cells(lo, hi, res) if np.all(hi > lo) else 0
+        if cells == 0:
+            return None
+        if cells > nc.max_publish_cells:
+            # Crop around the camera (or the box centre) to the cell budget, keeping the aspect ratio.
+            c = centre if centre is not None else 0.5 * (lo + hi)
+            half = 0.5 * (hi - lo) * (nc.max_publish_cells / cells) ** (1.0 / 3.0)
+            lo, hi = np.maximum(lo, c - half), np.minimum(hi, c + half)
+            if np.any(hi <= lo):
+                lo, hi = c - half, c + half
+        return lo, hi
+
+    def _submap_box(self) -> Box | None:
+        submaps, _, active = self.submap_graph()
+        for s in sorted(submaps, key=lambda s: s.id != active):  # the camera's submap first
+            if s.id == active or s.active:
+                return np.asarray(s.bounds_min, float), np.asarray(s.bounds_max, float)
+        return None
+
+    def occupied_voxels(self, camera: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Occupied cells of the publish scope: centres (N, 3) float32, labels (N,) uint8, p_occ (N,) float32.
+
+        Args:
+            camera: As for :meth:`publish_box`.
+        """
+        box = self.publish_box(camera)
+        if box is None:
+            return _no_voxels()
+        lo, hi = box
+        res = self.config.node.publish_resolution
+        with self.lock:
+            mu = self._mapper.centres_in_box(lo, hi)
+        # Occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so only the cells of the Gaussian
+        # centres in the scope are queried, not the dense box (1e4 points instead of 1e6 cells).
+        keys = _unique_cells(np.floor((mu - lo) / res).astype(np.int64))
+        centres = lo + (keys + 0.5) * res
+        if not len(centres):
+            return _no_voxels()
+        r = self.query(centres)
+        occ = np.flatnonzero(r.state == STATE_OCCUPIED)
+        return centres[occ].astype(np.float32), r.label[occ].astype(np.uint8), r.p_occ[occ].astype(np.float32)
+
+    def submap_graph(self, stamp_ns: int = 0) -> SubmapGraph:
+        """The building graph; without room submaps, one submap spanning the map (updated at ``stamp_ns``)."""
+        with self.lock:
+            graph = self._mapper.submap_graph()
+            n = self._mapper.num_gaussians
+        if graph is not None and graph.nodes:
+            return list(graph.nodes), list(graph.edges), int(graph.active_submap)
+        b = self.bounds()
+        lo, hi = b if b is not None else (np.zeros(3), np.zeros(3))
+        anchor = np.eye(4)
+        anchor[:3, 3] = 0.5 * (lo + hi)
+        single = SubmapNode(
+            id=0,
+            bounds_min=(float(lo[0]), float(lo[1]), float(lo[2])),
+            bounds_max=(float(hi[0]), float(hi[1]), float(hi[2])),
+            num_gaussians=n,
+            anchor=anchor,
+            last_update_ns=stamp_ns,
+            active=True,
+        )
+        return [single], [], 0

@@ -1,0 +1,96 @@
+"""The pipeline's counters, their snapshot for /diagnostics and summaries, and its rate-limited warnings."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+__all__ = ["Counters", "PipelineStats", "RateLimitedLog"]
+
+
+class RateLimitedLog:
+    """Emit a message per key at most once per ``period`` seconds, saying how many were suppressed."""
+
+    def __init__(
+        self, emit: Callable[[str], None], *, period: float = 5.0, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self._emit, self._period, self._clock = emit, period, clock
+        self._last: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+
+    def __call__(self, key: str, message: str) -> None:
+        now = self._clock()
+        last = self._last.get(key)
+        if last is not None and now - last < self._period:
+            self._suppressed[key] += 1
+            return
+        n = self._suppressed.pop(key, 0)
+        self._last[key] = now
+        self._emit(
+            message + (f" ({n} more like this in the last {now - last:.0f} s)" if n and last is not None else "")
+        )
+
+
+@dataclass
+class PipelineStats:
+    """A consistent snapshot of the pipeline counters (for /diagnostics and summaries).
+
+    Attributes:
+        received: Messages received by ``camera/stream`` (and ``tf`` / ``tf_static``).
+        frames_synced: Frames (observations or groups) that left the synchronizer.
+        integrated: Frames integrated into the map.
+        drops: Dropped frames by reason.
+        unused_messages: Stream messages that never matched an image, by stream.
+        missing_optional: Frames that went on without an optional stream, by stream.
+        partial_groups: Groups integrated without every camera.
+        queue_length: Frames waiting for the worker.
+        latency_last / latency_mean / latency_max: Integrate time (s) over the recent window.
+        num_gaussians: Gaussians in the map.
+        memory_mb: Map memory (MB).
+        map_version: Increments on every change of the map (integrate, reset, load).
+    """
+
+    received: dict[str, int]
+    frames_synced: int
+    integrated: int
+    drops: dict[str, int]
+    unused_messages: dict[str, int]
+    missing_optional: dict[str, int]
+    partial_groups: int
+    queue_length: int
+    latency_last: float
+    latency_mean: float
+    latency_max: float
+    num_gaussians: int
+    memory_mb: float
+    map_version: int
+
+    @property
+    def dropped(self) -> int:
+        """Total dropped frames."""
+        return sum(self.drops.values())
+
+
+class Counters:
+    """What the ingest and the worker count, behind one lock (the input lock, which both hold while counting).
+
+    Args:
+        warn: Receives a rate-limited warning per dropped frame (keyed by reason).
+    """
+
+    def __init__(self, warn: RateLimitedLog) -> None:
+        self.lock = threading.RLock()
+        self.warn = warn
+        self.received: Counter[str] = Counter()
+        self.drops: Counter[str] = Counter()
+        self.frames_synced = 0
+        self.integrated = 0
+        self.latencies: deque[float] = deque(maxlen=100)
+
+    def drop(self, reason: str, detail: str, n: int = 1) -> None:
+        """Count ``n`` frames dropped for ``reason`` and warn; the caller holds :attr:`lock`."""
+        self.drops[reason] += n
+        self.warn(reason, f"dropped {n} frame(s) ({reason}): {detail}")
