@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import overload
+from typing import Protocol, overload
 
 import numpy as np
 
 from gem_occ_ros.errors import InputError
 
-__all__ = ["LocalEvidence", "Observation", "ObservationGroup", "QueryResult", "validate_pose"]
+__all__ = ["LocalEvidence", "MapSource", "Observation", "ObservationGroup", "QueryResult", "validate_pose"]
 
 
 def validate_pose(T: np.ndarray, *, name: str = "T_world_cam", tol: float = 1e-3) -> np.ndarray:
@@ -160,3 +160,17 @@ class QueryResult:
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
+
+
+class MapSource(Protocol):
+    """What pictures and metrics read of a map: its bounds and dense box queries (a Mapper, or any Memory)."""
+
+    def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
+        """(min, max) corners of the mapped Gaussians widened by ``sigmas``; None while empty."""
+        ...
+
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float
+    ) -> tuple[tuple[int, int, int], QueryResult]:
+        """Dense query: ((nx, ny, nz), answers in flat order (i*ny + j)*nz + k)."""
+        ...

@@ -24,15 +24,25 @@ import argparse
 import json
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_UNKNOWN
+from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup
+
+if TYPE_CHECKING:
+    from gem_occ_ros.data.scene import Scene
+    from gem_occ_ros.hierarchy.graph import BuildingGraph
+    from gem_occ_ros.hierarchy.memory import HierarchicalMemory
+
+_T = TypeVar("_T")
 
 __all__ = ["add_arguments", "main", "run_building"]
 
@@ -56,7 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default="out/bench/building.json", help="where to write the results")
 
 
-def _sequence(scene, seed: int, *, pano: bool, frames: int, size: tuple[int, int], pano_size: int) -> list:
+def _sequence(
+    scene: Scene, seed: int, *, pano: bool, frames: int, size: tuple[int, int], pano_size: int
+) -> list[Observation | ObservationGroup]:
     from gem_occ_ros.data.sim import iter_frames
 
     w, h = size
@@ -66,13 +78,13 @@ def _sequence(scene, seed: int, *, pano: bool, frames: int, size: tuple[int, int
     ]
 
 
-def _evidence(obs_list: list, cfg: MapperConfig) -> list[list]:
+def _evidence(obs_list: list[Observation | ObservationGroup], cfg: MapperConfig) -> list[list[LocalEvidence]]:
     from gem_occ_ros.predictor import get_predictor
 
     pred = get_predictor(cfg.predictor)
     out = []
     for o in obs_list:
-        members = list(o) if hasattr(o, "observations") else [o]
+        members = list(o) if isinstance(o, ObservationGroup) else [o]
         out.append([pred.predict(m.validate()) for m in members])
     return out
 
@@ -90,9 +102,8 @@ def _explored_area(free_keys: np.ndarray, voxel: float, floors_z: list[float]) -
     return float(len(cols) * voxel * voxel)
 
 
-def _time(fn, repeat: int = 1) -> tuple[float, Any]:
+def _time(fn: Callable[[], _T], repeat: int = 1) -> tuple[float, _T]:
     best = np.inf
-    out = None
     for _ in range(repeat):
         t = time.perf_counter()
         out = fn()
@@ -100,7 +111,7 @@ def _time(fn, repeat: int = 1) -> tuple[float, Any]:
     return best * 1e3, out
 
 
-def _agreement(scene, hier, voxel: float) -> dict[str, Any]:
+def _agreement(scene: Scene, hier: HierarchicalMemory, voxel: float) -> dict[str, Any]:
     gt = scene.voxelize(voxel)
     pts = gt.grid.centers().reshape(-1, 3)
     rid = gt.room_ids.reshape(-1)
@@ -121,7 +132,7 @@ def _agreement(scene, hier, voxel: float) -> dict[str, Any]:
     return {"purity": purity, "coverage": coverage, "room_of": room_of, "rooms_seen": sorted(rooms)}
 
 
-def _adjacency(scene, graph, room_of: dict[int, int], rooms_seen: list[int]) -> dict[str, Any]:
+def _adjacency(scene: Scene, graph: BuildingGraph, room_of: dict[int, int], rooms_seen: list[int]) -> dict[str, Any]:
     doors = [d for d in scene.doorways if d.rooms[0] in rooms_seen and d.rooms[1] in rooms_seen]
     true_pairs = {tuple(sorted(d.rooms)) for d in scene.doorways}
     edges = []
@@ -152,7 +163,7 @@ def _adjacency(scene, graph, room_of: dict[int, int], rooms_seen: list[int]) -> 
     }
 
 
-def _local_boxes(evs: list[list], k: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def _local_boxes(evs: list[list[LocalEvidence]], k: int) -> list[tuple[np.ndarray, np.ndarray]]:
     idx = np.linspace(len(evs) // 4, len(evs) - 1, k).astype(int)
     out = []
     for i in idx:
@@ -161,8 +172,8 @@ def _local_boxes(evs: list[list], k: int) -> list[tuple[np.ndarray, np.ndarray]]
     return out
 
 
-def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size, pano_size: int, voxel: float,
-                 local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
+def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int, size: tuple[int, int],
+                 pano_size: int, voxel: float, local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
     """Map one simulated building with both memories; returns the row of the table."""
     from gem_occ_ros.data.metrics import observed_mask, occupancy_metrics
     from gem_occ_ros.hierarchy.memory import HierarchicalMemory
@@ -173,7 +184,8 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     evs = _evidence(obs, config)
     # What the sequence's depth observed: a fixed mask for both memories (the "either map knows" mask moves
     # with each map). Depth only, the images are dropped.
-    views = [(o.K, o.T_world_cam, o.depth) for g in obs for o in (list(g) if hasattr(g, "observations") else [g])]
+    members = [o for g in obs for o in (list(g) if isinstance(g, ObservationGroup) else [g])]
+    views = [(o.K, o.T_world_cam, o.depth) for o in members if o.depth is not None]
     del obs
     t_sim = time.perf_counter() - t0
 
@@ -195,7 +207,10 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     area = _explored_area(flat.memory.flat_arrays()[1]["keys"], config.mapper.free_voxel, floors_z)
 
     agree = _agreement(scene, hier.memory, voxel)
-    adj = _adjacency(scene, hier.submap_graph(), agree["room_of"], agree["rooms_seen"])
+    graph = hier.submap_graph()
+    if graph is None:
+        raise InputError("bench building: the hierarchical memory gave no submap graph")
+    adj = _adjacency(scene, graph, agree["room_of"], agree["rooms_seen"])
 
     lo, hi = scene.bounds(margin=0.1)
     q_flat, (shape, r_flat) = _time(lambda: flat.query_box(lo, hi, voxel), 2)
@@ -204,8 +219,8 @@ def run_building(scene, seed: int, *, label: str, pano: bool, frames: int, size,
     # Interleaved per box (best of 2 each), so load on a shared machine hits both alike.
     lf, lh = [], []
     for b in boxes:
-        lf.append(_time(lambda b=b: flat.query_box(b[0], b[1], 0.05), 2)[0])
-        lh.append(_time(lambda b=b: hier.query_box(b[0], b[1], 0.05), 2)[0])
+        lf.append(_time(partial(flat.query_box, b[0], b[1], 0.05), 2)[0])
+        lh.append(_time(partial(hier.query_box, b[0], b[1], 0.05), 2)[0])
     l_flat, l_hier = float(np.median(lf)), float(np.median(lh))
 
     from gem_occ_ros.data.grid import GridSpec

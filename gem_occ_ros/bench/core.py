@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +23,7 @@ from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import NUM_CLASSES
 from gem_occ_ros.mapper import Mapper
-from gem_occ_ros.types import LocalEvidence
+from gem_occ_ros.types import LocalEvidence, Observation
 
 __all__ = ["add_arguments", "main", "run"]
 
@@ -60,6 +62,8 @@ def _frames(scene: str, n: int, w: int, h: int, seed: int) -> list[tuple[LocalEv
     out = []
     for sf in iter_frames(make_scene("room", seed), seed, frames=n, width=w, height=h):
         o = sf.observation
+        if not isinstance(o, Observation) or o.depth is None or o.semantic is None:
+            raise InputError("--scene sim: the simulator gave a frame without depth and labels")
         f = Frame(o.K, o.T_world_cam, o.depth, o.semantic, o.stamp)
         out.append((evidence_from_frame(f), o.semantic))
     return out
@@ -92,7 +96,9 @@ def _stat(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
 
 
-def _octomap(frames, stride: int, max_range: float, skip: int) -> dict[str, Any] | None:
+def _octomap(
+    frames: list[tuple[LocalEvidence, np.ndarray]], stride: int, max_range: float, skip: int
+) -> dict[str, Any] | None:
     try:
         import pyoctomap
     except ImportError:
@@ -108,7 +114,9 @@ def _octomap(frames, stride: int, max_range: float, skip: int) -> dict[str, Any]
     return {"ms": _stat(times[skip:]), "memory_mb": tree.memoryUsage() / 1e6, "nodes": int(tree.size())}
 
 
-def _gem(frames, stride: int, skip: int, *, memory: str = "flat") -> tuple[Mapper, dict[str, Any]]:
+def _gem(
+    frames: list[tuple[LocalEvidence, np.ndarray]], stride: int, skip: int, *, memory: str = "flat"
+) -> tuple[Mapper, dict[str, Any]]:
     cfg = MapperConfig()
     cfg.mapper.pixel_stride = stride
     cfg.hierarchy.enabled = memory == "hierarchical"
@@ -121,7 +129,7 @@ def _gem(frames, stride: int, skip: int, *, memory: str = "flat") -> tuple[Mappe
     return m, {k: _stat(v[skip:]) for k, v in per.items()}
 
 
-def _time(fn, repeats: int) -> float:
+def _time(fn: Callable[[], object], repeats: int) -> float:
     fn()
     ts = []
     for _ in range(repeats):
@@ -166,8 +174,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 pts = rng.uniform(sc.lo, sc.hi, (10_000, 3))
                 c = 0.5 * (sc.lo + sc.hi)
                 bmin = c - np.array([3.0, 3.0, 1.5])
-                extra["query_10k_ms"] = _time(lambda m=m, pts=pts: m.query(pts), 7)
-                extra["box_ms"] = _time(lambda m=m, b=bmin: m.query_box(b, np.add(b, (6.0, 6.0, 3.0)), 0.05), 5)
+                bmax = np.add(bmin, (6.0, 6.0, 3.0))
+                extra["query_10k_ms"] = _time(partial(m.query, pts), 7)
+                extra["box_ms"] = _time(partial(m.query_box, bmin, bmax, 0.05), 5)
                 extra["box_cells"] = 120 * 120 * 60
             print(_row_text(row), flush=True)
     import numba

@@ -9,8 +9,10 @@ and arrays are indexed ``[i, j, k]`` (C order, so the flat index is ``(i * ny + 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from gem_occ_ros.errors import DataError
 from gem_occ_ros.labels import IGNORE, NUM_CLASSES
@@ -33,16 +35,17 @@ class GridSpec:
     shape: tuple[int, int, int]
 
     @classmethod
-    def make(cls, origin, voxel_size: float, shape) -> GridSpec:
+    def make(cls, origin: npt.ArrayLike, voxel_size: float, shape: npt.ArrayLike) -> GridSpec:
         """Build a spec from array-likes (checks sizes)."""
-        o = tuple(float(v) for v in np.asarray(origin, dtype=np.float64).reshape(3))
-        s = tuple(int(v) for v in np.asarray(shape).reshape(3))
+        ox, oy, oz = (float(v) for v in np.asarray(origin, dtype=np.float64).reshape(3))
+        sx, sy, sz = (int(v) for v in np.asarray(shape).reshape(3))
+        s = (sx, sy, sz)
         if voxel_size <= 0 or min(s) <= 0:
             raise DataError(f"grid: voxel_size {voxel_size} and shape {s} must be positive")
-        return cls(o, float(voxel_size), s)  # type: ignore[arg-type]
+        return cls((ox, oy, oz), float(voxel_size), s)
 
     @classmethod
-    def covering(cls, lo, hi, voxel_size: float) -> GridSpec:
+    def covering(cls, lo: npt.ArrayLike, hi: npt.ArrayLike, voxel_size: float) -> GridSpec:
         """The grid with minimum corner ``lo`` and enough voxels to cover ``hi``."""
         lo = np.asarray(lo, dtype=np.float64)
         n = np.maximum(1, np.ceil((np.asarray(hi, dtype=np.float64) - lo) / voxel_size - 1e-6)).astype(int)
@@ -76,8 +79,8 @@ class GridSpec:
 
     def coarsen(self, factor: int) -> GridSpec:
         """The grid with ``factor`` times larger voxels and the same origin (shape rounded up)."""
-        shape = tuple(-(-s // factor) for s in self.shape)
-        return GridSpec(self.origin, self.voxel_size * factor, shape)  # type: ignore[arg-type]
+        sx, sy, sz = (-(-s // factor) for s in self.shape)
+        return GridSpec(self.origin, self.voxel_size * factor, (sx, sy, sz))
 
     def to_dict(self) -> dict:
         """JSON-friendly form."""
@@ -165,7 +168,7 @@ class SceneGT:
         rid = np.pad(rid, pad)
         return SceneGT(lab, g, rid)
 
-    def save(self, path) -> None:
+    def save(self, path: str | Path) -> None:
         """Write as a compressed npz."""
         np.savez_compressed(
             path,
@@ -176,7 +179,7 @@ class SceneGT:
         )
 
     @classmethod
-    def load(cls, path) -> SceneGT:
+    def load(cls, path: str | Path) -> SceneGT:
         """Read a file written by :meth:`save`."""
         try:
             with np.load(path, allow_pickle=False) as z:

@@ -8,6 +8,7 @@ side. Openings (doors, windows) are cut into both halves at the same place.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -58,7 +59,7 @@ class _Builder:
         return self._obj
 
     def add_room(self, kind, floor, lo, hi, name="") -> Room:
-        r = Room(len(self.rooms) + 1, kind, floor, tuple(map(float, lo)), tuple(map(float, hi)), name)
+        r = Room(len(self.rooms) + 1, kind, floor, _vec3(lo), _vec3(hi), name)
         self.rooms.append(r)
         return r
 
@@ -80,7 +81,7 @@ class _Builder:
             c3 = (center, yw, z0)
         self.opening(a, sa, center, DOOR_W, z0, z0 + DOOR_H, "door")
         self.opening(b, sb, center, DOOR_W, z0, z0 + DOOR_H, "door")
-        self.doorways.append(Doorway(tuple(map(float, c3)), (a.id, b.id), DOOR_W, DOOR_H, axis))
+        self.doorways.append(Doorway(_vec3(c3), (a.id, b.id), DOOR_W, DOOR_H, axis))
 
     # ---------------------------------------------------------------- shell
     def shell(self, room: Room, *, floor_mat: int, wall_mat: int, ceil_mat: int, win_mat: int, slab=True) -> None:
@@ -149,7 +150,7 @@ class _Builder:
             py = room.lo[1] + (room.hi[1] - room.lo[1]) * (0.5 if long_x else f)
             pz = room.hi[2] - 0.25
             inten = float(self.rng.uniform(0.7, 1.3)) * (2.0 + area / n * 0.25)
-            self.lights.append(Light((float(px), float(py), float(pz)), tuple(map(float, color)), inten, room.id))
+            self.lights.append(Light((float(px), float(py), float(pz)), _vec3(color), inten, room.id))
 
     def finish(self, floors: int) -> Scene:
         app = {
@@ -482,6 +483,11 @@ class _Builder:
             self.box((cx - sx / 2, cy - sy / 2, z), (cx + sx / 2, cy + sy / 2, z + h), OBJ, m, room.id, self.new_obj())
 
 
+def _vec3(v: Iterable[float]) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return x, y, z
+
+
 def _overlap(a, b, margin: float) -> bool:
     return a[0] < b[2] + margin and b[0] < a[2] + margin and a[1] < b[3] + margin and b[1] < a[3] + margin
 
@@ -615,12 +621,12 @@ def make_building(seed: int, *, floors: int = 1, rooms_per_side: int | None = No
             b.window(row[0], 0)
             b.window(row[-1], 1)
             # Some neighbouring rooms share a door, which makes loops in the room graph.
-            for a, c in itertools.pairwise(row):
+            for ra, rc in itertools.pairwise(row):
                 if rng.random() < 0.4:
-                    lo_y = max(a.lo[1], c.lo[1]) + 0.7
-                    hi_y = min(a.hi[1], c.hi[1]) - 0.7
+                    lo_y = max(ra.lo[1], rc.lo[1]) + 0.7
+                    hi_y = min(ra.hi[1], rc.hi[1]) - 0.7
                     if hi_y > lo_y:
-                        b.door_between(a, c, float(rng.uniform(lo_y, hi_y)), axis=0)
+                        b.door_between(ra, rc, float(rng.uniform(lo_y, hi_y)), axis=0)
             rows.append(row)
         b.window(corridor, 0)
         if floors == 2:

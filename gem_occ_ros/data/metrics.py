@@ -9,15 +9,20 @@ paper evaluates a map only where the sequence has seen.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gem_occ_ros.data.grid import GridSpec
-from gem_occ_ros.data.targets import classify_voxels
+from gem_occ_ros.data.grid import GridSpec, SceneGT
+from gem_occ_ros.data.targets import DepthView, classify_voxels
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import CLASS_NAMES, IGNORE, NUM_CLASSES, STATE_OCCUPIED
+from gem_occ_ros.types import MapSource, ObservationGroup, QueryResult
+
+if TYPE_CHECKING:
+    from gem_occ_ros.data.sequence import HIOccSequence
 
 __all__ = [
     "OccupancyMetrics",
@@ -122,7 +127,14 @@ def occupancy_metrics(
     )
 
 
-def evaluate_query(query, gt_labels: np.ndarray, grid: GridSpec, *, known=None, chunk: int = 262144):
+def evaluate_query(
+    query: Callable[[np.ndarray], QueryResult],
+    gt_labels: np.ndarray,
+    grid: GridSpec,
+    *,
+    known: np.ndarray | None = None,
+    chunk: int = 262144,
+) -> OccupancyMetrics:
     """Score a map through its query function on a GT grid.
 
     Args:
@@ -142,7 +154,9 @@ def evaluate_query(query, gt_labels: np.ndarray, grid: GridSpec, *, known=None, 
     return occupancy_metrics(st, lab, gt_labels, known=known)
 
 
-def observed_mask(grid: GridSpec, views, *, tau: float | None = None, max_depth: float = 10.0) -> np.ndarray:
+def observed_mask(
+    grid: GridSpec, views: Iterable[DepthView], *, tau: float | None = None, max_depth: float = 10.0
+) -> np.ndarray:
     """Voxels of ``grid`` observed (free or surface) by any of the views.
 
     Each view is tested only on the sub-grid around its frustum (camera centre and its depth points), so
@@ -178,19 +192,23 @@ def observed_mask(grid: GridSpec, views, *, tau: float | None = None, max_depth:
     return out
 
 
-def sequence_observed_mask(sequence, grid: GridSpec, *, stride: int = 1, tau: float | None = None) -> np.ndarray:
+def sequence_observed_mask(
+    sequence: HIOccSequence, grid: GridSpec, *, stride: int = 1, tau: float | None = None
+) -> np.ndarray:
     """Voxels of ``grid`` observed by a :class:`~gem_occ_ros.data.sequence.HIOccSequence` (every ``stride``-th
     viewpoint, all sub-cameras), from its stored depth."""
-    views = []
+    views: list[DepthView] = []
     for vp in sequence.viewpoints(targets=False):
         if vp.index % stride:
             continue
-        group = vp.observation if hasattr(vp.observation, "observations") else [vp.observation]
+        group = vp.observation if isinstance(vp.observation, ObservationGroup) else [vp.observation]
         views.extend((o.K, o.T_world_cam, o.depth) for o in group if o.depth is not None)
     return observed_mask(grid, views, tau=tau)
 
 
-def evaluate_map(mapper, gt, *, known: np.ndarray | None = None, max_cells: int = 8_000_000) -> dict:
+def evaluate_map(
+    mapper: MapSource, gt: SceneGT, *, known: np.ndarray | None = None, max_cells: int = 8_000_000
+) -> dict[str, Any]:
     """IoU / mIoU of a map against scene GT (a :class:`~gem_occ_ros.data.grid.SceneGT`).
 
     Args:
@@ -212,11 +230,11 @@ def evaluate_map(mapper, gt, *, known: np.ndarray | None = None, max_cells: int 
         if known is not None:
             k = np.pad(known, [(0, (-s) % factor) for s in known.shape])
             cx, cy, cz = (s // factor for s in k.shape)
-            known = k.reshape(cx, factor, cy, factor, cz, factor).any(axis=(1, 3, 5))
+            known = np.asarray(k.reshape(cx, factor, cy, factor, cz, factor).any(axis=(1, 3, 5)))
     grid = gt.grid
     lo = grid.origin_array
-    shape, res = mapper.query_box(lo, lo + grid.extent, grid.voxel_size)
-    shape = tuple(int(s) for s in shape)
+    box_shape, res = mapper.query_box(lo, lo + grid.extent, grid.voxel_size)
+    shape = tuple(int(s) for s in box_shape)
     common = tuple(min(a, b) for a, b in zip(shape, grid.shape))
     st = res.state.reshape(shape)[: common[0], : common[1], : common[2]]
     lab = res.label.reshape(shape)[: common[0], : common[1], : common[2]]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -146,7 +146,7 @@ def read_replica(folder: str | Path, *, stride: int = 1, limit: int | None = Non
         n += 1
 
 
-def _convert_frames(frames, out: Path, kind: str, scene_id: str, overwrite: bool) -> int:
+def _convert_frames(frames: Iterable[Observation], out: Path, kind: str, scene_id: str, overwrite: bool) -> int:
     n = 0
     with SequenceWriter(out, kind="perspective", scene_id=scene_id, source=kind, overwrite=overwrite) as w:
         w.meta["cameras"] = ["camera"]

@@ -18,6 +18,7 @@ import io
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -55,7 +56,7 @@ _ALLOWED_MODULE_PREFIX = ("numpy.dtypes",)
 class RestrictedUnpickler(pickle.Unpickler):
     """An unpickler that resolves only numpy array machinery and plain containers."""
 
-    def find_class(self, module: str, name: str):
+    def find_class(self, module: str, name: str) -> Any:
         module = "builtins" if module == "__builtin__" else module  # protocol <= 2 spells it the Python 2 way
         if (module, name) in _ALLOWED or module.startswith(_ALLOWED_MODULE_PREFIX):
             return super().find_class(module, name)
@@ -99,7 +100,7 @@ class OccScanNetFrame:
     transposed: bool
 
 
-def _image(value, base: Path, *, depth: bool) -> np.ndarray | None:
+def _image(value: object, base: Path, *, depth: bool) -> np.ndarray | None:
     if value is None:
         return None
     if isinstance(value, np.ndarray):
@@ -120,7 +121,7 @@ def _image(value, base: Path, *, depth: bool) -> np.ndarray | None:
     return np.asarray(arr, dtype=np.uint8)
 
 
-def _agreement(labels: np.ndarray, grid: GridSpec, K, T, depth) -> float:
+def _agreement(labels: np.ndarray, grid: GridSpec, K: np.ndarray, T: np.ndarray, depth: np.ndarray) -> float:
     v, u = np.nonzero(depth > 0)
     z = depth[v, u]
     pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
@@ -170,7 +171,7 @@ def read_occscannet_frame(path: str | Path, *, transpose: str = "none", voxel_si
             scores = {
                 k: _agreement(v, GridSpec.make(origin, voxel_size, v.shape), K, T, depth) for k, v in options.items()
             }
-            choice = max(scores, key=scores.get)  # type: ignore[arg-type]
+            choice = max(scores, key=scores.__getitem__)
     labels = np.ascontiguousarray(options[choice]).astype(np.uint8)
     grid = GridSpec.make(origin, voxel_size, labels.shape)
     occ = (labels >= 1) & (labels <= NUM_CLASSES)

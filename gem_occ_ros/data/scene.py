@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from gem_occ_ros.data.grid import GridSpec, SceneGT
 from gem_occ_ros.errors import DataError
@@ -170,7 +171,14 @@ class Scene:
             best[m] = r
         return out
 
-    def voxelize(self, voxel_size: float = 0.05, *, lo=None, hi=None, grid: GridSpec | None = None) -> SceneGT:
+    def voxelize(
+        self,
+        voxel_size: float = 0.05,
+        *,
+        lo: npt.ArrayLike | None = None,
+        hi: npt.ArrayLike | None = None,
+        grid: GridSpec | None = None,
+    ) -> SceneGT:
         """Exact semantic voxels of the scene over a box.
 
         Args:
@@ -193,13 +201,17 @@ class Scene:
         vs = grid.voxel_size
         shape = np.asarray(grid.shape)
 
-        def centre_range(lo_, hi_):
+        def centre_range(
+            lo_: tuple[float, float, float], hi_: tuple[float, float, float]
+        ) -> tuple[np.ndarray, np.ndarray]:
             # Voxels whose centre lies inside [lo, hi].
             a = np.clip(np.ceil((np.asarray(lo_) - o) / vs - 0.5 - _EPS).astype(int), 0, shape)
             b = np.clip(np.floor((np.asarray(hi_) - o) / vs - 0.5 + _EPS).astype(int) + 1, 0, shape)
             return a, b
 
-        def overlap_range(lo_, hi_):
+        def overlap_range(
+            lo_: tuple[float, float, float], hi_: tuple[float, float, float]
+        ) -> tuple[np.ndarray, np.ndarray]:
             # Voxels overlapping the open interior (lo, hi).
             a = np.clip(np.floor((np.asarray(lo_) - o) / vs + _EPS).astype(int), 0, shape)
             b = np.clip(np.ceil((np.asarray(hi_) - o) / vs - _EPS).astype(int), 0, shape)
@@ -312,7 +324,7 @@ class Scene:
 
     def adjacency(self) -> set[tuple[int, int]]:
         """Room pairs connected by a doorway (smaller id first)."""
-        return {tuple(sorted(d.rooms)) for d in self.doorways}  # type: ignore[misc]
+        return {(min(d.rooms), max(d.rooms)) for d in self.doorways}
 
 
 def _box(b: dict) -> Box:

@@ -80,7 +80,8 @@ def read_depth_png(path: str | Path, *, scale: float = DEPTH_SCALE, invalid: tup
 
 def _read_png(path: Path, *, mode: str | None = None) -> np.ndarray:
     try:
-        with Image.open(path) as im:
+        with Image.open(path) as f:
+            im: Image.Image = f
             if mode and im.mode != mode:
                 im = im.convert(mode)
             return np.asarray(im).copy()
@@ -222,8 +223,9 @@ class HIOccSequence:
                 re-voxelised exactly from ``scene.json``; stored grids are majority-vote downsampled by an
                 integer factor.
         """
-        if voxel_size is not None and self.meta.get("scene"):
-            return self.scene().voxelize(voxel_size)  # type: ignore[union-attr]
+        scene = self.scene() if voxel_size is not None else None
+        if voxel_size is not None and scene is not None:
+            return scene.voxelize(voxel_size)
         if not self.meta.get("scene_gt"):
             raise DataError(f"{self.root}: sequence has no scene-level ground truth")
         gt = SceneGT.load(self.root / self.meta["scene_gt"])
@@ -299,7 +301,7 @@ class SequenceWriter:
     def __enter__(self) -> SequenceWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def add(self, observation: Observation | ObservationGroup, *, target: Target | None = None) -> int:

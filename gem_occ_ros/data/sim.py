@@ -117,7 +117,17 @@ class SimStats:
         }
 
 
-def _sensor(renderer, K, T, w, h, name, stamp, noise: NoiseConfig, rng) -> tuple[Observation, tuple]:
+def _sensor(
+    renderer: Renderer,
+    K: np.ndarray,
+    T: np.ndarray,
+    w: int,
+    h: int,
+    name: str,
+    stamp: float,
+    noise: NoiseConfig,
+    rng: np.random.Generator,
+) -> tuple[Observation, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     r = renderer.render(K, T, w, h, rng=rng)
     depth, sem, pose = r.depth, r.semantic, T
     if noise.enabled:

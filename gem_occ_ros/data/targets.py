@@ -12,8 +12,10 @@ sparsely as ``[i, j, k, l]``; free and unknown follow from the stored visibility
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -58,10 +60,14 @@ class TargetSpec:
         return {"shape": list(self.shape), "voxel_size": self.voxel_size, "ahead": self.ahead, "below": self.below}
 
     @classmethod
-    def from_dict(cls, d: dict) -> TargetSpec:
+    def from_dict(cls, d: dict[str, Any]) -> TargetSpec:
         """Inverse of :meth:`to_dict`."""
-        return cls(tuple(int(v) for v in d["shape"]), float(d["voxel_size"]), float(d["ahead"]), float(d["below"]))  # type: ignore[arg-type]
+        sx, sy, sz = (int(v) for v in d["shape"])
+        return cls((sx, sy, sz), float(d["voxel_size"]), float(d["ahead"]), float(d["below"]))
 
+
+DepthView = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""One posed depth image: (K 3x3, T_world_cam 4x4, depth (H, W) float metres, 0 invalid)."""
 
 PERSPECTIVE_TARGET = TargetSpec((240, 240, 144), 0.02, ahead=2.1, below=1.7)
 """Paper default for perspective views: 4.8 x 4.8 x 2.88 m at 0.02 m."""
@@ -94,7 +100,10 @@ def target_grid(T_world_cam: np.ndarray, spec: TargetSpec) -> GridSpec:
 
 
 @numba.njit(cache=True, parallel=True)
-def _classify(origin, vs, shape, Ks, Tcws, depths, sizes, tau, out):  # pragma: no cover - compiled
+def _classify(  # pragma: no cover - compiled
+    origin: np.ndarray, vs: float, shape: np.ndarray, Ks: np.ndarray, Tcws: np.ndarray, depths: np.ndarray,
+    sizes: np.ndarray, tau: float, out: np.ndarray,
+) -> None:  # fmt: skip
     nx, ny, nz = shape[0], shape[1], shape[2]
     nv = Ks.shape[0]
     for i in numba.prange(nx):
@@ -139,7 +148,7 @@ def _classify(origin, vs, shape, Ks, Tcws, depths, sizes, tau, out):  # pragma: 
                 out[i, j, k] = best
 
 
-def classify_voxels(grid: GridSpec, views, *, tau: float | None = None) -> np.ndarray:
+def classify_voxels(grid: GridSpec, views: Iterable[DepthView], *, tau: float | None = None) -> np.ndarray:
     """Visibility class of each voxel centre against posed depth images.
 
     Args:
@@ -235,7 +244,9 @@ class Target:
         return cls(grid, occ, vis, val)
 
 
-def build_target(gt_labels: np.ndarray, grid: GridSpec, views, *, tau: float | None = None) -> Target:
+def build_target(
+    gt_labels: np.ndarray, grid: GridSpec, views: Iterable[DepthView], *, tau: float | None = None
+) -> Target:
     """Target of a viewpoint from the scene's labels on ``grid`` and the viewpoint's depth image(s).
 
     Args:

@@ -8,9 +8,11 @@ between storeys, and revisits rooms seen earlier (revisit consistency needs it).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
@@ -48,11 +50,11 @@ class WalkGrid:
     free: np.ndarray
     clearance: np.ndarray
 
-    def cell(self, xy) -> tuple[int, int]:
+    def cell(self, xy: npt.ArrayLike) -> tuple[int, int]:
         ij = np.floor((np.asarray(xy) - self.origin) / _RES).astype(int)
         return int(ij[0]), int(ij[1])
 
-    def xy(self, ij) -> np.ndarray:
+    def xy(self, ij: npt.ArrayLike) -> np.ndarray:
         return self.origin + (np.asarray(ij, dtype=float) + 0.5) * _RES
 
     def is_free(self, xy: np.ndarray) -> np.ndarray:
@@ -70,7 +72,7 @@ def _walk_grid(scene: Scene, z: float) -> WalkGrid:
     support = np.zeros(n, dtype=bool)
     blocked = np.zeros(n, dtype=bool)
 
-    def span(blo, bhi):
+    def span(blo: Sequence[float], bhi: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         a = np.clip(np.floor((np.asarray(blo[:2]) - origin) / _RES).astype(int), 0, n)
         b = np.clip(np.ceil((np.asarray(bhi[:2]) - origin) / _RES).astype(int), 0, n)
         return a, b
@@ -127,12 +129,12 @@ class _Planner:
         self.index = -np.ones(self.grid.free.shape, dtype=np.int64)
         self.index[self.cells[:, 0], self.cells[:, 1]] = np.arange(len(self.cells))
 
-    def snap(self, xy) -> int:
+    def snap(self, xy: npt.ArrayLike) -> int:
         """Id of the free cell nearest to xy."""
         d = np.hypot(*(self.grid.xy(self.cells) - np.asarray(xy)).T)
         return int(np.argmin(d))
 
-    def path(self, a_xy, b_xy) -> np.ndarray:
+    def path(self, a_xy: npt.ArrayLike, b_xy: npt.ArrayLike) -> np.ndarray:
         a, b = self.snap(a_xy), self.snap(b_xy)
         _, pred = csgraph.dijkstra(self.graph, indices=a, return_predecessors=True)
         if pred[b] < 0 and a != b:
@@ -219,7 +221,7 @@ def plan_tour(scene: Scene, seed: int) -> np.ndarray:
     planners = {z: _Planner(scene, z) for z in storeys}
     legs: list[np.ndarray] = []
 
-    def walk(z: float, pts: list[np.ndarray], start: np.ndarray | None) -> np.ndarray:
+    def walk(z: float, pts: list[np.ndarray], start: np.ndarray | None) -> np.ndarray | None:
         p = planners[z]
         cur = start
         for q in pts:
@@ -229,7 +231,7 @@ def plan_tour(scene: Scene, seed: int) -> np.ndarray:
             cur = q
         return cur
 
-    def rooms_on(z):
+    def rooms_on(z: float) -> list[Room]:
         return [r for r in scene.rooms if r.kind != "stairwell" and abs(r.lo[2] - z) < 1e-6]
 
     cur = None

@@ -84,10 +84,12 @@ def _nearest(a: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return a[rows][:, cols]
 
 
-def frame_from_observation(obs: Observation, size: tuple[int, int]) -> tuple[np.ndarray, ...]:
+def frame_from_observation(
+    obs: Observation, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.float32]:
     """(rgb, depth, semantic, fx_norm) of one observation at ``size`` = (width, height)."""
     h, w = obs.shape
-    rgb = obs.rgb if (w, h) == size else np.asarray(Image.fromarray(obs.rgb).resize(size, Image.BILINEAR))
+    rgb = obs.rgb if (w, h) == size else np.asarray(Image.fromarray(obs.rgb).resize(size, Image.Resampling.BILINEAR))
     depth = np.zeros((h, w), np.float32) if obs.depth is None else np.asarray(obs.depth, dtype=np.float32)
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
     sem = np.full((h, w), 255, np.uint8) if obs.semantic is None else np.asarray(obs.semantic, dtype=np.uint8)

@@ -11,6 +11,7 @@ view transfers to another by a focal rescale, d = d_canonical * (fx / W).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F  # noqa: N812 - the torch idiom
@@ -48,12 +49,13 @@ class NetSpec:
     dec_widths: tuple[int, ...] = (128, 64, 48)
     log_depth_prior: float = 0.8
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> NetSpec:
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+    def from_dict(cls, d: dict[str, Any]) -> NetSpec:
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**fields)
 
 
 class _ConvBN(nn.Sequential):
@@ -96,6 +98,10 @@ class _Up(nn.Module):
 class LocalNet(nn.Module):
     """Encoder-decoder E_theta: RGB (B, 3, H, W) uint8-range float -> (B, NUM_OUT, H/4, W/4)."""
 
+    # Buffers (register_buffer), declared for the type checker.
+    mean: torch.Tensor
+    std: torch.Tensor
+
     def __init__(self, spec: NetSpec | None = None) -> None:
         super().__init__()
         self.spec = spec = spec or NetSpec()
@@ -114,11 +120,16 @@ class LocalNet(nn.Module):
         self.up3 = _Up(w[4], w[3], d[0])
         self.up2 = _Up(d[0], w[2], d[1])
         self.up1 = _Up(d[1], w[1], d[2])
-        self.head = nn.Sequential(_DSBlock(d[2], d[2]), nn.Conv2d(d[2], NUM_OUT, 1))
+        # Built in this order (block, then output conv): it fixes the random initialisation.
+        head_block = _DSBlock(d[2], d[2])
+        head_out = nn.Conv2d(d[2], NUM_OUT, 1)
+        self.head = nn.Sequential(head_block, head_out)
+        bias = head_out.bias
+        assert bias is not None  # nn.Conv2d has a bias unless built with bias=False
         with torch.no_grad():
-            self.head[-1].bias.zero_()
-            self.head[-1].bias[CH_LOGD] = spec.log_depth_prior
-            self.head[-1].bias[CH_LOGB] = -1.5
+            bias.zero_()
+            bias[CH_LOGD] = spec.log_depth_prior
+            bias[CH_LOGB] = -1.5
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
         x = (rgb - self.mean) / self.std

@@ -122,7 +122,7 @@ class NetworkPredictor(LocalPredictor):
         # Process-wide: torch has one intra-op pool; the node runs one predictor.
         torch.set_num_threads(cfg.num_threads)
         if cfg.channels_last:
-            net = net.to(memory_format=torch.channels_last)
+            net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # Module.to takes memory_format (**kwargs); the stubs omit it
         self.net = net
 
     def infer(self, obs: Observation, *, need_depth: bool = True) -> NetworkOutput:
@@ -142,12 +142,13 @@ class NetworkPredictor(LocalPredictor):
         h, w = obs.shape
         if obs.rgb.shape != (h, w, 3) or obs.rgb.dtype != np.uint8:
             raise InputError(f"rgb: expected (H, W, 3) uint8, got {obs.rgb.shape} {obs.rgb.dtype}")
-        sensor = self.mode == "rgbd" and obs.depth is not None
+        sensor_depth = obs.depth if self.mode == "rgbd" else None
+        sensor = sensor_depth is not None
         labelled = obs.semantic is not None
         out = None if (sensor and labelled) else self.infer(obs, need_depth=not sensor)
-        if sensor:
+        if sensor_depth is not None:
             depth, valid = clean_depth(
-                obs.depth,
+                sensor_depth,
                 min_depth=cfg.min_depth,
                 max_depth=cfg.max_depth,
                 edge_threshold=cfg.edge_threshold,

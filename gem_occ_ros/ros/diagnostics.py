@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from gem_occ_ros.pipeline import PipelineStats
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
 
 __all__ = ["DiagnosticsReporter"]
 
@@ -29,7 +33,9 @@ class DiagnosticsReporter:
         self._prev: PipelineStats | None = None
         self._prev_t = 0.0
 
-    def build(self, stats: PipelineStats, now: float, *, stamp, extra: Mapping[str, object] | None = None):
+    def build(
+        self, stats: PipelineStats, now: float, *, stamp: Time, extra: Mapping[str, object] | None = None
+    ) -> DiagnosticArray:
         """The DiagnosticArray for ``stats`` taken at monotonic time ``now`` (s); ``stamp`` is its header stamp."""
         prev, dt = self._prev, now - self._prev_t
         self._prev, self._prev_t = stats, now

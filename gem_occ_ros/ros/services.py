@@ -14,14 +14,19 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 import msg_adapters as ma
 from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
 from gem_occ_ros.errors import GemOccError, InputError
 from gem_occ_ros.pipeline import MappingPipeline
+
+if TYPE_CHECKING:
+    from rclpy.impl.rcutils_logger import RcutilsLogger
+    from std_srvs.srv import Trigger
 
 __all__ = ["MapServices", "resolve_map_path", "service_callback"]
 
@@ -48,7 +53,7 @@ def _describe(exc: BaseException) -> str:
     return str(exc) if isinstance(exc, (GemOccError, OSError)) else f"{type(exc).__name__}: {exc}"
 
 
-def service_callback(name: str, handler: Callable[[Any, Any], Any], logger) -> Callable[[Any, Any], Any]:
+def service_callback(name: str, handler: Callable[[Any, Any], Any], logger: RcutilsLogger) -> Callable[[Any, Any], Any]:
     """``handler(request, response)`` as a service callback that always answers.
 
     An exception the handler lets through (other than the refusals it answers itself) is logged at error
@@ -91,13 +96,13 @@ def _count(n: int) -> str:
     return str(n) if n < 10**12 else f"~1e{len(str(n)) - 1}"
 
 
-def _u8(values: np.ndarray) -> array.array:
+def _u8(values: npt.ArrayLike) -> array.array[int]:
     out = array.array("B")
     out.frombytes(np.ascontiguousarray(values, dtype=np.uint8).tobytes())
     return out
 
 
-def _f32(values: np.ndarray) -> array.array:
+def _f32(values: npt.ArrayLike) -> array.array[float]:
     out = array.array("f")
     out.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())
     return out
@@ -113,7 +118,9 @@ class MapServices:
         logger: rclpy logger (info / warning).
     """
 
-    def __init__(self, pipeline: MappingPipeline, *, map_dir: Path, max_query_cells: int, logger) -> None:
+    def __init__(
+        self, pipeline: MappingPipeline, *, map_dir: Path, max_query_cells: int, logger: RcutilsLogger
+    ) -> None:
         self.pipeline = pipeline
         self.map_dir = map_dir
         self.max_query_cells = max_query_cells
@@ -202,7 +209,7 @@ class MapServices:
         self.log.info(res.message)
         return res
 
-    def reset(self, req, res):
+    def reset(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         """reset (std_srvs/Trigger): empty the map."""
         try:
             self.pipeline.reset()

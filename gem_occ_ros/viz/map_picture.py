@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from gem_occ_ros.errors import DataError
 from gem_occ_ros.labels import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES, STATE_FREE, STATE_OCCUPIED
+from gem_occ_ros.types import MapSource
 
 __all__ = ["MapGrid", "map_grid", "render_map_picture"]
 
@@ -31,7 +31,7 @@ class MapGrid:
         return float(self.origin[2] + (k + 0.5) * self.voxel)
 
 
-def _bounds(mapper: Any) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(mapper: MapSource) -> tuple[np.ndarray, np.ndarray]:
     b = mapper.bounds(sigmas=1.0)
     if b is None:
         raise DataError("the map is empty: nothing to draw")
@@ -39,7 +39,7 @@ def _bounds(mapper: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def map_grid(
-    mapper: Any, *, voxel: float = 0.05, lo: np.ndarray | None = None, hi: np.ndarray | None = None
+    mapper: MapSource, *, voxel: float = 0.05, lo: np.ndarray | None = None, hi: np.ndarray | None = None
 ) -> MapGrid:
     """Sample ``mapper`` (``query_box``) over its bounds (or ``lo``..``hi``); coarser when too large."""
     if lo is None or hi is None:
@@ -49,8 +49,8 @@ def map_grid(
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     while np.prod(np.ceil((hi - lo) / voxel)) > _MAX_CELLS:
         voxel *= 2
-    shape, res = mapper.query_box(lo, hi, voxel)
-    shape = tuple(int(s) for s in shape)
+    box_shape, res = mapper.query_box(lo, hi, voxel)
+    shape = tuple(int(s) for s in box_shape)
     state = res.state.reshape(shape)
     labels = np.full(shape, 255, np.uint8)
     labels[state == STATE_FREE] = 0
@@ -77,8 +77,14 @@ def _rgb(labels2d: np.ndarray) -> np.ndarray:
     return colors[labels2d]
 
 
+def _unit_rgb(rgb: np.ndarray | tuple[int, int, int]) -> tuple[float, float, float]:
+    """A 0..255 RGB triple as matplotlib's 0..1 colour."""
+    r, g, b = (float(v) / 255 for v in rgb)
+    return r, g, b
+
+
 def render_map_picture(
-    mapper: Any,
+    mapper: MapSource,
     out_png: str | Path,
     *,
     voxel: float = 0.05,
@@ -117,10 +123,10 @@ def render_map_picture(
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal")
     present = sorted({int(v) for v in np.unique(g.labels) if 1 <= v <= NUM_CLASSES})
-    handles = [Patch(color=CLASS_COLORS[c] / 255, label=CLASS_NAMES[c - 1]) for c in present]
+    handles = [Patch(color=_unit_rgb(CLASS_COLORS[c]), label=CLASS_NAMES[c - 1]) for c in present]
     handles += [
-        Patch(color=np.asarray(_FREE_RGB) / 255, label="free"),
-        Patch(color=np.asarray(_UNKNOWN_RGB) / 255, label="unknown"),
+        Patch(color=_unit_rgb(_FREE_RGB), label="free"),
+        Patch(color=_unit_rgb(_UNKNOWN_RGB), label="unknown"),
     ]
     fig.legend(handles=handles, loc="outside right center", fontsize=8)
     if title:
