@@ -47,7 +47,7 @@ _log = logging.getLogger("gem_occ_ros.pipeline")
 
 
 def _make_mapper(config: MapperConfig) -> Mapper:
-    # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+    # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
     from gem_occ_ros.mapper import Mapper
 
     return Mapper(config)
@@ -63,7 +63,7 @@ class MappingPipeline:
         realtime: True in the node (drops per ``node.queue_policy``, wall-clock timeouts); False offline
             (back-pressure, message-time timeouts only, deterministic).
         on_warning: Receives rate-limited warnings (default: the ``gem_occ_ros.pipeline`` logger).
-        clock: Monotonic wall clock (s), replaceable in tests.
+        clock: Monotonic wall clock (s) of the realtime timeouts and the warning periods.
     """
 
     def __init__(

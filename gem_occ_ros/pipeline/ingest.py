@@ -73,7 +73,7 @@ class Ingest:
         if camera not in self.sync.cameras:
             raise InputError(f"camera {camera!r} is not in cameras {self.sync.cameras}")
         c = self._counters
-        header = getattr(msg, "header", None)
+        header: Any = getattr(msg, "header", None)
         try:
             stamp = ma.stamp_to_ns(header.stamp)
             frame_id = str(header.frame_id)
@@ -102,8 +102,8 @@ class Ingest:
                         tr.header.frame_id,
                         tr.child_frame_id,
                         stamp,
-                        (t.x, t.y, t.z),
-                        (q.x, q.y, q.z, q.w),
+                        np.array((t.x, t.y, t.z), dtype=np.float64),
+                        np.array((q.x, q.y, q.z, q.w), dtype=np.float64),
                         static=static,
                     )
                 except (GemOccError, AttributeError, TypeError) as exc:

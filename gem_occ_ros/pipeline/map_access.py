@@ -38,7 +38,7 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     8 ms for one int64 key per row (measured on the 225k-Gaussian demo map), in the publish timer, where it
     also holds the GIL the integrating worker needs.
     """
-    # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+    # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
     from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 
     # Packed keys sort x-major like the rows do, within their range of ±2^20 cells.
@@ -161,7 +161,7 @@ class MapAccess:
                     np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution
                 )
             return (int(shape[0]), int(shape[1]), int(shape[2])), res
-        # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+        # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
         from gem_occ_ros.core.query import box_centres, box_shape
 
         shape = box_shape(bbox_min, bbox_max, resolution)

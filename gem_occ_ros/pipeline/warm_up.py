@@ -60,7 +60,7 @@ def run_warm_up(mapper: Mapper, config: MapperConfig) -> None:
     Raises:
         Exception: whatever the throw-away mapper raises (``mapper`` itself is never touched).
     """
-    # Imported here: the core pulls in numba, which tests of the synchronizer never need.
+    # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
     from gem_occ_ros.mapper import Mapper
 
     scratch = Mapper(warm_up_config(config), predictor=mapper.predictor)
