@@ -8,9 +8,8 @@ from typing import TYPE_CHECKING, Any
 # OpenMP runtimes read their wait policy once, when the library loads (numba's omp pool at the first parallel
 # kernel, torch's bundled libgomp at `import torch`), so it is set here, before either can load. The default
 # (active) policy makes idle worker threads spin after every parallel region; on a shared 2-core machine they
-# steal the core the next region (or a DDS / torch thread) needs: measured on the demo sequence at load
-# average ~4.5, Mapper.integrate went from 115-170 ms/frame (2 threads, active) to 42-72 ms (2 threads,
-# passive), the same as 1 thread. setdefault: an explicit setting by the user wins.
+# steal the core the next region (or a DDS / torch thread) needs, and 2 threads integrate slower than 1 under
+# load (docs/benchmarks-core.md). setdefault: an explicit setting by the user wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, QueryResult

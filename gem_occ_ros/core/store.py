@@ -231,7 +231,7 @@ class GaussianStore:
         """Rebuild the hash from the centres (after removals).
 
         Sized by the cells in use before (an upper bound after removals; as ``grow_table`` sizes a table),
-        not by the Gaussians: a cell holds several, and a table of 4 slots per Gaussian was 3/4 empty.
+        not by the Gaussians: a cell holds several, so a table of 4 slots per Gaussian would be 3/4 empty.
         """
         self._keys = new_table(4 * max(self._cells_used, 16))
         self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)

@@ -585,7 +585,7 @@ def make_building(seed: int, *, floors: int = 1, rooms_per_side: int | None = No
     cw = float(rng.uniform(1.5, 1.9))
     n_n, n_s = int(rng.integers(2, 4)), int(rng.integers(2, 4))
     if rooms_per_side is not None:
-        # Drawn first anyway, so that the default buildings of a seed stay what they were.
+        # Drawn even when overridden, so the draws after them match the seed's default building.
         n_n = n_s = int(rooms_per_side)
     widths_n = list(rng.uniform(3.0, 4.6, n_n))
     widths_s = list(rng.uniform(3.0, 4.6, n_s))

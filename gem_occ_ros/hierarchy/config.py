@@ -90,8 +90,8 @@ class HierarchyConfig(ConfigSection):
     compact_merge_scale: float = param(
         0.5,
         "The merge pass on deactivation (over the Gaussians changed since the submap's last one) uses "
-        "mapper.merge_radius and merge_mahalanobis times this (1 = the flat memory's merge: 4-13 % less "
-        "memory and local queries at parity with flat, but up to 1.5 IoU points below it, docs/hierarchy.md)",
+        "mapper.merge_radius and merge_mahalanobis times this (1 = the flat memory's merge: fewer Gaussians "
+        "and faster local queries, but a lower IoU than flat, docs/hierarchy.md)",
         min=0.0,
         max=1.0,
     )

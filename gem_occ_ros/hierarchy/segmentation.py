@@ -91,7 +91,7 @@ class Segmentation:
         pts = np.ascontiguousarray(np.asarray(points).reshape(-1, 3))
         if pts.dtype not in (np.float32, np.float64):
             pts = pts.astype(np.float64)
-        # One compiled pass (floor, bounds, gather): the numpy version cost ~10 ms per 250k points.
+        # One compiled pass (floor, bounds, gather) instead of a numpy pass per step (~10 ms per 250k points).
         return _lookup_kernel(pts, self.owner, np.asarray(self.origin, np.int64), 1.0 / self.voxel)
 
     def open_voxels(self) -> tuple[np.ndarray, np.ndarray]:
