@@ -11,6 +11,7 @@ import numba as nb
 import numpy as np
 
 __all__ = [
+    "Sym6",
     "moment_merge",
     "precisions",
     "precisions_at",
@@ -18,6 +19,10 @@ __all__ = [
     "sym6_to_mat",
     "symmetric_kl",
 ]
+
+
+Sym6 = np.ndarray | tuple[float, float, float, float, float, float]
+"""A symmetric 3x3 as its upper triangle: an array row, or the tuple ``inv6`` returns."""
 
 
 @nb.njit(cache=True, inline="always")
@@ -48,7 +53,7 @@ def inv6(
 
 
 @nb.njit(cache=True, inline="always")
-def quad6(p: np.ndarray | tuple[float, float, float, float, float, float], dx: float, dy: float, dz: float) -> float:
+def quad6(p: Sym6, dx: float, dy: float, dz: float) -> float:
     """d^T P d for P given as an upper-triangle row ``p``."""
     return p[0] * dx * dx + p[3] * dy * dy + p[5] * dz * dz + 2.0 * (p[1] * dx * dy + p[2] * dx * dz + p[4] * dy * dz)
 

@@ -24,7 +24,7 @@ import numpy as np
 from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.gaussian_math import quad6
+from gem_occ_ros.core.gaussian_math import Sym6, quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.errors import InputError
@@ -156,8 +156,9 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
 
 @nb.njit(cache=True, inline="always")
 def splat_gaussian(
-    mx: float, my: float, mz: float, ex: float, ey: float, ez: float, p: np.ndarray, pi_g: float, prob: np.ndarray,
-    bmin: np.ndarray, res: float, i_lo: int, i_hi: int, ny: int, nz: int, cutoff2: float,
+    # Centre in float64 (flat stores) or float32 (the hierarchy's compact submaps).
+    mx: float | np.float32, my: float | np.float32, mz: float | np.float32, ex: float, ey: float, ez: float, p: Sym6,
+    pi_g: float, prob: np.ndarray, bmin: np.ndarray, res: float, i_lo: int, i_hi: int, ny: int, nz: int, cutoff2: float,
     logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
 ) -> None:  # fmt: skip
     """Add one Gaussian to the box sums of the cells of x-slab [i_lo, i_hi) inside its cutoff box.
