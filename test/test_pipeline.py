@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.data.box_room import BoxRoom
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.pipeline import MappingPipeline, RateLimitedLog
 from gem_occ_ros.predictor.oracle import OraclePredictor
-from gem_occ_ros.ros.feed import BoxRoom, frame_messages
+from gem_occ_ros.ros.feed import frame_messages
 from gem_occ_ros.sync import PUBLISH_ORDER
 from gem_occ_ros.types import LocalEvidence, Observation
 

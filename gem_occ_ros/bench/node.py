@@ -64,8 +64,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     env = _ros_env()
     import rclpy
 
+    from gem_occ_ros.data.box_room import BoxRoom
     from gem_occ_ros.ros.client import GemOccClient
-    from gem_occ_ros.ros.feed import BoxRoom
 
     cfg = MapperConfig.from_yaml(args.config) if args.config else MapperConfig()
     if args.queue_size is not None:

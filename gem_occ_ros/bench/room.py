@@ -14,17 +14,7 @@ from gem_occ_ros.data.box_room import FURNITURE, TABLE, Box, Scene, intrinsics, 
 from gem_occ_ros.labels import NUM_CLASSES
 from gem_occ_ros.types import LocalEvidence
 
-__all__ = [
-    "Box",
-    "Frame",
-    "Scene",
-    "default_room",
-    "evidence_from_frame",
-    "intrinsics",
-    "look_at",
-    "room_sequence",
-    "surface_voxels",
-]
+__all__ = ["Frame", "default_room", "evidence_from_frame", "room_sequence", "surface_voxels"]
 
 
 def default_room() -> Scene:

@@ -15,7 +15,7 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rclpy
@@ -39,6 +39,9 @@ from gem_occ_ros.pipeline import MappingPipeline
 from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import declare_config
+
+if TYPE_CHECKING:
+    from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
 from gem_occ_ros.sync import INPUT_ORDER
@@ -59,7 +62,7 @@ class GemOccNode(Node):
         ConfigError: a parameter is missing, of the wrong type or out of range (named in the message).
     """
 
-    def __init__(self, *, mapper: Any = None, **node_kwargs: Any) -> None:
+    def __init__(self, *, mapper: Mapper | None = None, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         try:
             self.config: MapperConfig = declare_config(self)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gem_occ_ros.bench.room import Box, Frame, Scene, evidence_from_frame, intrinsics, look_at
+from gem_occ_ros.bench.room import Frame, evidence_from_frame
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
-from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.data.box_room import Box, Scene, intrinsics, look_at
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.types import LocalEvidence
 
 from .conftest import iso
