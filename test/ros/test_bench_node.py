@@ -5,19 +5,27 @@ from __future__ import annotations
 import json
 
 import pytest
+from demo_support import reliable_config
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+# Drops of frames that left the synchronizer (the worker's queue); the others never became a synced frame.
+QUEUE_DROPS = ("queue_full", "superseded", "integrate_error", "shutdown")
 
 
 def test_bench_node_short_run(tmp_path, capsys):
     from gem_occ_ros.cli import main
 
     out = tmp_path / "bench.json"
-    rc = main(["bench", "node", "--seconds", "2", "--width", "160", "--height", "120", "--json", str(out)])
-    assert rc == 0
+    config = reliable_config(tmp_path / "gem_occ.yaml")
+    argv = ["bench", "node", "--seconds", "2", "--width", "160", "--height", "120", "--config", str(config)]
+    assert main([*argv, "--json", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["published"] == 30, r
     assert r["received"] > 0 and r["integrated"] > 0, r
-    assert r["integrated"] + r["dropped"] <= r["synced"] <= r["received"]
+    assert r["lost_in_transport"] == r["published"] - r["received"] >= 0
+    queue_drops = sum(r["drops"].get(k, 0) for k in QUEUE_DROPS)
+    assert r["integrated"] + queue_drops <= r["synced"] <= r["received"], r  # (one may still be in the worker)
+    assert sum(r["drops"].values()) == r["dropped"], r
     assert r["queries"] >= 1 and r["query_failures"] == 0
     assert "integrated" in capsys.readouterr().out

@@ -34,6 +34,8 @@ def probes(i: int, stride: int = 12):
     return surf, obs.semantic[v, u].ravel(), T[:3, 3] + 0.5 * (surf - T[:3, 3])
 
 
+# The client publishes reliably; a reliable subscription recovers what a busy node or late discovery would lose.
+RELIABLE = "reliable"
 OUTSIDE = np.array([[6.5, 2.0, 1.3], [2.5, 5.5, 1.3], [-1.5, 2.0, 1.3], [2.5, 2.0, 3.8]])
 
 
@@ -46,6 +48,13 @@ def publish_sequence(client, *, tf: bool = False) -> None:
             client.publish_tf([("odom", "camera_optical", obs.stamp, obs.T_world_cam)])
         client.publish_frame(obs, pose=not tf)
         time.sleep(0.1)
+
+
+def wait_integrated(client) -> None:
+    """Every frame published arrives (reliable inputs), is synced and integrated, and none is dropped."""
+    client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
+    assert client.diag("received.camera/image") == N and client.diag("frames_synced") == N, client.diagnostics
+    assert client.diag("dropped") == 0, client.diagnostics
 
 
 def check_map(client) -> tuple[np.ndarray, np.ndarray]:
@@ -83,6 +92,7 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
         MapperConfig(),
         publish_rate=2.0,
         node__queue_size=50,  # this test checks the map, not the drop policy: keep every frame
+        node__input_reliability=RELIABLE,
         node__autosave_on_shutdown=True,
         node__max_query_cells=100_000,
     )
@@ -91,8 +101,7 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     # The topics appear once the node has warmed up and can read them: what is sent from then on is mapped.
     assert "ready: 1 camera(s), topics /camera/{image,camera_info,depth,semantic,pose}" in node.output()
     publish_sequence(client)
-    client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
-    assert client.diag("dropped") == 0
+    wait_integrated(client)
 
     # The latched cloud: contract fields, occupied voxels near the walls.
     client.wait_for(lambda: client.clouds and client.clouds[-1].width > 100, 20, what="an occupied_voxels cloud")
@@ -163,11 +172,13 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
 
 
 def test_boxes_too_large_to_evaluate_are_refused_and_the_map_is_kept(start_node, client, write_params, tmp_path):
-    params = write_params(tmp_path / "p.yaml", MapperConfig(), node__queue_size=50, publish_rate=0.0)
+    params = write_params(
+        tmp_path / "p.yaml", MapperConfig(), node__queue_size=50, node__input_reliability=RELIABLE, publish_rate=0.0
+    )
     node = start_node(params)
     client.wait_for_node()
     publish_sequence(client)
-    client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
+    wait_integrated(client)
     surf = probes(2)[0]
     before = client.query_points(surf)
     assert before.success and (np.asarray(before.state) == STATE_OCCUPIED).mean() > 0.9
@@ -196,12 +207,13 @@ def test_boxes_too_large_to_evaluate_are_refused_and_the_map_is_kept(start_node,
 
 
 def test_tf_mode_and_queries_in_another_frame(start_node, client, write_params, tmp_path):
-    params = write_params(tmp_path / "p.yaml", MapperConfig(), pose_source="tf", node__queue_size=50)
+    params = write_params(
+        tmp_path / "p.yaml", MapperConfig(), pose_source="tf", node__queue_size=50, node__input_reliability=RELIABLE
+    )
     node = start_node(params)
     client.wait_for_node()
     publish_sequence(client, tf=True)
-    client.wait_for(lambda: client.diag("integrated") >= N, 60, what=f"{N} integrated frames")
-    assert client.diag("dropped") == 0
+    wait_integrated(client)
     check_map(client)
     # Points given in the camera frame of the last TF stamp are transformed through the TF buffer.
     last = ROOM.observation(N - 1, N)
@@ -219,16 +231,24 @@ def test_tf_mode_and_queries_in_another_frame(start_node, client, write_params, 
 
 def test_overload_drops_per_policy_and_keeps_answering(start_node, client, write_params, tmp_path):
     params = write_params(
-        tmp_path / "p.yaml", MapperConfig(), node__queue_size=2, node__diagnostics_period=0.5, publish_rate=0.0
+        tmp_path / "p.yaml",
+        MapperConfig(),
+        node__queue_size=2,
+        node__input_reliability=RELIABLE,
+        node__diagnostics_period=0.5,
+        publish_rate=0.0,
     )
     node = start_node(params)
     client.wait_for_node()
     room = BoxRoom()  # 320x240
     frames = [room.observation(i, 30, stamp=i / 30.0) for i in range(30)]
     latencies = []
-    t_end = time.monotonic() + 4.0
+    deadline = time.monotonic() + 60.0
     i = 0
-    while time.monotonic() < t_end:  # 30 Hz for 4 s: faster than the worker integrates
+    # Frames back to back until the node reports a full queue: faster than any worker integrates, however fast
+    # this machine is, and no fixed rate to outrun.
+    while client.diag("dropped.queue_full") == 0:
+        assert time.monotonic() < deadline, f"no queue_full drop after {i} frames: {client.diagnostics}"
         obs = frames[i % len(frames)]
         obs.stamp = i / 30.0
         client.publish_frame(obs, semantic=False)
@@ -238,14 +258,16 @@ def test_overload_drops_per_policy_and_keeps_answering(start_node, client, write
             latencies.append(time.perf_counter() - t0)
             assert r.success
         i += 1
-        time.sleep(1 / 30)
-    client.wait_for(lambda: client.diag("dropped.queue_full") > 0, 20, what="queue_full drops in /diagnostics")
+        time.sleep(0.005)
     client.wait_for(lambda: client.diag("queue_length") == 0, 60, what="the queue to drain")
-    time.sleep(1.0)
+
+    def accounted() -> bool:  # every synchronized frame is integrated or counted as dropped
+        return client.diag("integrated") + client.diag("dropped") >= client.diag("frames_synced")
+
+    client.wait_for(accounted, 30, what="every synced frame integrated or dropped")
     integrated, dropped = client.diag("integrated"), client.diag("dropped")
-    synced = client.diag("frames_synced")
     assert integrated > 0 and dropped > 0
-    assert integrated + dropped >= synced - 1  # every synchronized frame is integrated or counted as dropped
+    assert client.diag("frames_synced") <= client.diag("received.camera/image") <= i
     assert client.diagnostics["_message"].startswith(("dropping", "integrating"))
-    assert max(latencies) < 5.0, latencies  # queries are answered while frames integrate
+    assert latencies and max(latencies) < 5.0, latencies  # queries are answered while frames integrate
     assert node.stop() == 0
