@@ -13,7 +13,7 @@ import typing
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import yaml
 
@@ -35,7 +35,13 @@ def param(
     """Declare a config field with a description and an optional range or choice set."""
     meta = {"description": description, "min": min, "max": max, "choices": choices}
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+        container: list[Any] | dict[Any, Any] = default
+
+        def fresh_copy() -> list[Any] | dict[Any, Any]:
+            # Each instance gets its own container of the default's type, so no two configs share one.
+            return type(container)(container)
+
+        return field(default_factory=fresh_copy, metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -87,6 +93,10 @@ def _check_value(key: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any
 class ConfigSection:
     """Base of the config dataclasses: validation from nested dicts, flattening to ROS parameters."""
 
+    if TYPE_CHECKING:
+        # Every section is a dataclass: this tells the type checker so, as ``dataclasses.fields`` requires.
+        __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+
     @classmethod
     def _hints(cls) -> dict[str, Any]:
         return typing.get_type_hints(cls)
@@ -97,7 +107,7 @@ class ConfigSection:
         data = dict(data or {})
         hints = cls._hints()
         kwargs: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        for f in dataclasses.fields(cls):
             key = f"{prefix}{f.name}"
             typ = hints[f.name]
             if isinstance(typ, type) and issubclass(typ, ConfigSection):
@@ -120,7 +130,7 @@ class ConfigSection:
     def to_dict(self) -> dict[str, Any]:
         """Nested plain dict (YAML/JSON-serializable)."""
         out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             out[f.name] = v.to_dict() if isinstance(v, ConfigSection) else (list(v) if isinstance(v, list) else v)
         return out
@@ -128,7 +138,7 @@ class ConfigSection:
     def iter_parameters(self, *, prefix: str = "") -> Iterator[ParamSpec]:
         """Yield every leaf as a ParamSpec with its dotted ROS parameter name."""
         hints = self._hints()
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, ConfigSection):
                 yield from v.iter_parameters(prefix=f"{prefix}{f.name}.")

@@ -72,7 +72,8 @@ class Mapper:
         self._predictor = predictor
         self._lock = threading.RLock()
         cfg = self.config.mapper
-        nb.set_num_threads(max(1, min(cfg.num_threads, nb.config.NUMBA_NUM_THREADS)))
+        max_threads: int = nb.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # numba.config sets it at runtime
+        nb.set_num_threads(max(1, min(cfg.num_threads, max_threads)))
         self.memory: Memory = memory if memory is not None else get_memory(self.config)
         self.last_stats = IntegrateStats()
 

@@ -25,7 +25,7 @@ import bisect
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from gem_occ_ros.errors import GemOccError
 from gem_occ_ros.units import NS_PER_S
@@ -288,7 +288,9 @@ class StampSynchronizer:
                     best, best_dt = buf[j], dt
         return best, final or i < len(stamps)
 
-    def _resolve(self, camera: str, cam: _Camera, p: _Pending, now: float | None, final: bool):
+    def _resolve(
+        self, camera: str, cam: _Camera, p: _Pending, now: float | None, final: bool
+    ) -> CameraFrame | Literal["wait"] | tuple[str, str]:
         """A CameraFrame, "wait", or a drop reason with its detail."""
         req_out = final or self._timed_out(p.stamp, p.wall, now, self._timeout, self._timeout_s)
         opt_out = final or self._timed_out(p.stamp, p.wall, now, self._opt_timeout, self._opt_timeout_s)
