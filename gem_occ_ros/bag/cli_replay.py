@@ -7,6 +7,7 @@ import dataclasses
 import json
 import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.data.metrics import json_safe
 from gem_occ_ros.errors import DataError
 from gem_occ_ros.sync import INPUT_ORDER
+from gem_occ_ros.types import Observation, ObservationGroup
 
 __all__ = ["add_arguments", "main", "run_replay"]
 
@@ -121,7 +123,7 @@ def run_replay(
         replayer = Replayer(cfg, templates=templates, progress=progress, warn=warn)
         total = len(seq) // max(1, len(cams)) if hasattr(seq, "__len__") else None
 
-        def all_steps():
+        def all_steps() -> Iterator[Observation | ObservationGroup]:
             yield first
             yield from steps
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Iterator
 
 from gem_occ_ros.bag.convert import write_observations
 from gem_occ_ros.bag.sequence import open_sequence, sequence_steps
+from gem_occ_ros.types import Observation, ObservationGroup
 
 __all__ = ["add_arguments", "main"]
 
@@ -33,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     total = len(seq) if hasattr(seq, "__len__") else None
     with tqdm(total=total, unit="obs", desc="to-bag", disable=args.no_progress, leave=False) as bar:
 
-        def steps():
+        def steps() -> Iterator[Observation | ObservationGroup]:
             for step in sequence_steps(seq):
                 yield step
                 bar.update(len(step) if not hasattr(step, "rgb") else 1)

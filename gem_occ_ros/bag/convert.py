@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from rosbags.interfaces import Qos
+
 from gem_occ_ros.bag.frames import MessageFactory, TopicTemplates
 from gem_occ_ros.bag.writer import BagWriter, qos_profile
 from gem_occ_ros.types import Observation, ObservationGroup
@@ -27,7 +29,7 @@ class BagSummary:
     bytes: int = 0
 
 
-def _qos_for(topic: str):  # sensors offered reliable so that a reliable or best-effort subscriber both match
+def _qos_for(topic: str) -> Qos:  # sensors offered reliable so that a reliable or best-effort subscriber both match
     return qos_profile(transient_local=topic == "/tf_static", depth=1 if topic == "/tf_static" else 10)
 
 
