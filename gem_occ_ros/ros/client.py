@@ -8,13 +8,15 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
+from rclpy.client import Client
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -49,7 +51,9 @@ class GemOccClient:
             would otherwise hold every map the node ever sent).
     """
 
-    def __init__(self, cameras: list[str] | None = None, *, context=None, reliable: bool = True, keep: int = 8) -> None:
+    def __init__(
+        self, cameras: list[str] | None = None, *, context: Context | None = None, reliable: bool = True, keep: int = 8
+    ) -> None:
         if keep < 1:
             raise ValueError(f"keep: must be at least 1, got {keep}")
         self.cameras = cameras or ["camera"]
@@ -190,8 +194,11 @@ class GemOccClient:
         (self.tf_static_pub if static else self.tf_pub).publish(tf_message(transforms))
 
     # ----------------------------------------------------------------- services
-    def call(self, client, request, timeout: float = 30.0):
-        """Call a service and wait for the response (the background thread spins)."""
+    def call(self, client: Client, request: object, timeout: float = 30.0) -> Any:
+        """Call a service and wait for the response (the background thread spins).
+
+        The response is of the client's service type, which rosidl's generated classes do not tell a type checker.
+        """
         future = client.call_async(request)
         deadline = time.monotonic() + timeout
         while not future.done():
@@ -201,7 +208,9 @@ class GemOccClient:
             time.sleep(0.005)
         return future.result()
 
-    def query_points(self, points: np.ndarray, *, frame_id: str = "", stamp: float | None = None):
+    def query_points(
+        self, points: np.ndarray, *, frame_id: str = "", stamp: float | None = None
+    ) -> QueryOccupancy.Response:
         """query_occupancy with explicit points."""
         req = QueryOccupancy.Request()
         req.header.frame_id = frame_id
@@ -210,7 +219,14 @@ class GemOccClient:
         req.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(points, float)]
         return self.call(self.query_client, req)
 
-    def query_box(self, bbox_min, bbox_max, resolution: float, *, frame_id: str = ""):
+    def query_box(
+        self,
+        bbox_min: Sequence[float] | np.ndarray,
+        bbox_max: Sequence[float] | np.ndarray,
+        resolution: float,
+        *,
+        frame_id: str = "",
+    ) -> QueryOccupancy.Response:
         """query_occupancy over a box."""
         req = QueryOccupancy.Request()
         req.header.frame_id = frame_id
@@ -219,14 +235,14 @@ class GemOccClient:
         req.resolution = float(resolution)
         return self.call(self.query_client, req)
 
-    def save(self, path: str):
+    def save(self, path: str) -> SaveMap.Response:
         """save_map."""
         return self.call(self.save_client, SaveMap.Request(path=path))
 
-    def load(self, path: str):
+    def load(self, path: str) -> LoadMap.Response:
         """load_map."""
         return self.call(self.load_client, LoadMap.Request(path=path))
 
-    def reset(self):
+    def reset(self) -> Trigger.Response:
         """reset."""
         return self.call(self.reset_client, Trigger.Request())

@@ -1,9 +1,9 @@
-"""gem_occ/submap_graph and its MarkerArray, built from the pipeline's submaps (duck-typed)."""
+"""gem_occ/submap_graph and its MarkerArray, built from the building graph's nodes and edges."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from geometry_msgs.msg import Point
@@ -12,6 +12,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 import msg_adapters as ma
 from gem_occ_interfaces.msg import Submap, SubmapEdge, SubmapGraph
+from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
 
 __all__ = ["graph_markers", "submap_graph_msg"]
 
@@ -21,9 +25,14 @@ def _point(v: Sequence[float]) -> Point:
 
 
 def submap_graph_msg(
-    submaps: Sequence[Any], edges: Sequence[Any], *, active: int | None = None, frame_id: str, stamp
+    submaps: Sequence[SubmapNode],
+    edges: Sequence[GraphEdge],
+    *,
+    active: int | None = None,
+    frame_id: str,
+    stamp: Time,
 ) -> SubmapGraph:
-    """SubmapGraph from objects with the Submap field names (``anchor`` a 4x4, ``last_update_ns`` an int).
+    """SubmapGraph from the building graph's nodes and edges.
 
     ``active`` is the submap the camera is in (default: the last submap flagged active).
     """
@@ -35,11 +44,11 @@ def submap_graph_msg(
         m.id = int(s.id)
         m.anchor = ma.matrix_to_pose(np.asarray(s.anchor, dtype=np.float64))
         m.bounds_min, m.bounds_max = _point(s.bounds_min), _point(s.bounds_max)
-        m.floor_level = int(getattr(s, "floor_level", 0))
-        m.explored_area = float(getattr(s, "explored_area", 0.0))
+        m.floor_level = int(s.floor_level)
+        m.explored_area = float(s.explored_area)
         m.num_gaussians = int(s.num_gaussians)
-        m.last_update = ma.ns_to_stamp(int(getattr(s, "last_update_ns", 0)))
-        m.active = bool(getattr(s, "active", False))
+        m.last_update = ma.ns_to_stamp(int(s.last_update_ns))
+        m.active = bool(s.active)
         msg.submaps.append(m)
         if m.active and active is None:
             msg.active_submap = m.id
@@ -51,7 +60,7 @@ def submap_graph_msg(
                 from_id=int(e.from_id),
                 to_id=int(e.to_id),
                 doorway=_point(e.doorway),
-                traversals=int(getattr(e, "traversals", 0)),
+                traversals=int(e.traversals),
             )
         )
     return msg

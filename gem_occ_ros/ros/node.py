@@ -24,7 +24,9 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -41,6 +43,8 @@ from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import declare_config
 
 if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+
     from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
@@ -142,7 +146,7 @@ class GemOccNode(Node):
 
         s, log = self.map_services, self.get_logger()
         services = []
-        for srv_type, name, handler in (
+        for srv_type, name, answer in (
             (QueryOccupancy, "query_occupancy", s.query),
             (SaveMap, "save_map", s.save),
             (LoadMap, "load_map", s.load),
@@ -150,7 +154,7 @@ class GemOccNode(Node):
         ):
             # Every callback answers: an unexpected error is logged with its traceback and answered success=false.
             srv = self.create_service(
-                srv_type, f"gem_occ/{name}", service_callback(name, handler, log), callback_group=self._srv_group
+                srv_type, f"gem_occ/{name}", service_callback(name, answer, log), callback_group=self._srv_group
             )
             services.append(srv.service_name)
 
@@ -177,7 +181,9 @@ class GemOccNode(Node):
 
         return wrapped
 
-    def _subscribe(self, msg_type: type, topic: str, qos, cam: str, handler: Callable[[str, Any], None]) -> Any:
+    def _subscribe(
+        self, msg_type: type, topic: str, qos: QoSProfile, cam: str, handler: Callable[[str, Any], None]
+    ) -> Subscription:
         return self.create_subscription(
             msg_type, topic, self._guard(lambda msg: handler(cam, msg)), qos, callback_group=self._inputs
         )
@@ -189,7 +195,7 @@ class GemOccNode(Node):
             except Exception as exc:  # the pipeline counts frame errors; this is a last resort
                 self.get_logger().error(f"worker: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0)
 
-    def _stamp(self):
+    def _stamp(self) -> Time:
         ns = self.pipeline.last_stamp_ns
         return ma.ns_to_stamp(ns) if ns else self.get_clock().now().to_msg()
 
