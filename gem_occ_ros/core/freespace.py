@@ -27,7 +27,7 @@ from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import clean_depth
 from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
-from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.core.store_views import FreeBetaRows
 from gem_occ_ros.types import LocalEvidence
 
 __all__ = ["FreeSpaceCache", "apply_free_beta", "free_space_beta"]
@@ -88,7 +88,7 @@ def _beta_kernel(
 
 
 def free_space_beta(
-    store: GaussianStore,
+    store: FreeBetaRows,
     ev: LocalEvidence,
     cfg: CoreConfig,
     *,
@@ -130,7 +130,7 @@ def _apply_beta(
     return hits
 
 
-def apply_free_beta(store: GaussianStore, beta: np.ndarray, cfg: CoreConfig) -> int:
+def apply_free_beta(store: FreeBetaRows, beta: np.ndarray, cfg: CoreConfig) -> int:
     """l -= beta Delta l_free (clamped at logodds_min) where beta >= free_min_beta; returns how many changed."""
     if store.n == 0:
         return 0

@@ -54,7 +54,8 @@ def write_map_file(path: str | Path, header: dict[str, Any], arrays: dict[str, n
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, header=blob, header_sha256=_hex_blob(blob), **arrays)
+            named = {"header": blob, "header_sha256": _hex_blob(blob), **arrays}
+            np.savez(fh, **named)  # type: ignore[arg-type]  # array names only: none is allow_pickle (a bool)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

@@ -27,6 +27,7 @@ from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.gaussian_math import Sym6, quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.core.store_views import SplatRows
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import QueryResult
@@ -243,7 +244,7 @@ def splat_slabs(nx: int) -> int:
 
 
 def accumulate_box_sums(
-    store: GaussianStore,
+    store: SplatRows,
     bbox_min: np.ndarray,
     shape: tuple[int, int, int],
     resolution: float,

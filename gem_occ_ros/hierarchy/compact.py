@@ -201,7 +201,7 @@ class CompactGaussians:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as fh:
-            np.savez(fh, **self._arrays)
+            np.savez(fh, **self._arrays)  # type: ignore[arg-type]  # field names only: none is allow_pickle (a bool)
         self.path = path
         self._arrays = None
 
@@ -209,7 +209,7 @@ class CompactGaussians:
         if self._arrays is not None:
             return self._arrays
         try:
-            with np.load(self.path) as z:  # type: ignore[arg-type]
+            with np.load(self.path) as z:  # type: ignore[arg-type]  # offload sets path whenever it drops _arrays
                 return {k: z[k] for k in z.files}
         except (OSError, ValueError) as exc:
             raise MapFormatError(f"{self.path}: cannot page in an offloaded submap: {exc}") from exc

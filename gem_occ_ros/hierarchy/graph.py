@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 __all__ = ["BuildingGraph", "GraphEdge", "SubmapNode"]
+
+
+def _xyz(v: Sequence[float]) -> tuple[float, float, float]:
+    """A stored (3,) point as floats; anything but three coordinates is an error."""
+    x, y, z = (float(c) for c in v)
+    return x, y, z
 
 
 @dataclass
@@ -53,8 +60,8 @@ class SubmapNode:
     def from_dict(cls, d: dict[str, Any]) -> SubmapNode:
         return cls(
             id=int(d["id"]),
-            bounds_min=tuple(float(v) for v in d["bounds_min"]),  # type: ignore[arg-type]
-            bounds_max=tuple(float(v) for v in d["bounds_max"]),  # type: ignore[arg-type]
+            bounds_min=_xyz(d["bounds_min"]),
+            bounds_max=_xyz(d["bounds_max"]),
             num_gaussians=int(d["num_gaussians"]),
             anchor=np.asarray(d["anchor"], dtype=float).reshape(4, 4),
             floor_level=int(d.get("floor_level", 0)),
@@ -96,7 +103,7 @@ class GraphEdge:
         return cls(
             int(d["from_id"]),
             int(d["to_id"]),
-            tuple(float(v) for v in d["doorway"]),  # type: ignore[arg-type]
+            _xyz(d["doorway"]),
             int(d.get("traversals", 0)),
             bool(d.get("opening", False)),
         )

@@ -185,10 +185,10 @@ def carve_inactive(s: HierarchyState, ids: set[int], obs: LiftedObservation) -> 
             continue
         beta = np.zeros(view.n, dtype=np.float64)
         for ev, c in zip(obs.evidences, obs.cleaned):
-            free_space_beta(view, ev, cfg, beta=beta, cleaned=c)  # type: ignore[arg-type]
+            free_space_beta(view, ev, cfg, beta=beta, cleaned=c)
         if not np.any(beta >= cfg.free_min_beta):
             continue
-        changed += apply_free_beta(view, beta, cfg)  # type: ignore[arg-type]
+        changed += apply_free_beta(view, beta, cfg)
         sm.gaussians.update_evidence(view.logodds, view.free_count, view.rows)
         s.forget_decoded(sid)
     return changed

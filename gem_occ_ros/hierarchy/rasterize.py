@@ -25,7 +25,7 @@ HALF_TO_FLOAT32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np
 
 
 @nb.njit(cache=True)
-def _first_at_least(qx, v):
+def _first_at_least(qx: np.ndarray, v: int) -> int:
     lo, hi = 0, qx.shape[0]
     while lo < hi:
         mid = (lo + hi) // 2
@@ -37,8 +37,11 @@ def _first_at_least(qx, v):
 
 
 @nb.njit(cache=True, parallel=True)
-def _splat_compact(q, cov_h, lo_h, prob8, half, anchor, mu_step, cov_scale, max_ext, bmin, res, i_first, i_last, ny,
-                   nz, cutoff, n_slabs, logp, wsum, sem):  # fmt: skip
+def _splat_compact(
+    q: np.ndarray, cov_h: np.ndarray, lo_h: np.ndarray, prob8: np.ndarray, half: np.ndarray, anchor: np.ndarray,
+    mu_step: float, cov_scale: np.float32, max_ext: np.ndarray, bmin: np.ndarray, res: float, i_first: int,
+    i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int, logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+) -> None:  # fmt: skip
     cutoff2 = cutoff * cutoff
     n_c = prob8.shape[1]
     slab = (i_last - i_first + n_slabs - 1) // n_slabs

@@ -26,6 +26,7 @@ its two sides wherever its evidence is missing (both grid voxels around it are p
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -104,7 +105,7 @@ class Segmentation:
 
 
 @nb.njit(cache=True)
-def _lookup_kernel(pts, owner, origin, inv_voxel):
+def _lookup_kernel(pts: np.ndarray, owner: np.ndarray, origin: np.ndarray, inv_voxel: float) -> np.ndarray:
     n = pts.shape[0]
     nx, ny, nz = owner.shape
     out = np.zeros(n, dtype=np.int32)
@@ -130,7 +131,14 @@ def _free_bits(fine: np.ndarray, bit_factor: int, fac: int, origin: np.ndarray, 
 
 
 @nb.njit(cache=True)
-def _free_bits_kernel(fine, bit_factor, fac, origin, shape, dtype):
+def _free_bits_kernel(
+    fine: np.ndarray,
+    bit_factor: int,
+    fac: int,
+    origin: np.ndarray,
+    shape: tuple[int, ...],
+    dtype: type[np.unsignedinteger[Any]],
+) -> np.ndarray:
     # A fine voxel listed twice (the active cache and a submap both hold it) sets its bit once.
     bits = np.zeros(shape, dtype=dtype)
     one = dtype(1)
@@ -168,7 +176,7 @@ def _passable_faces(bits: np.ndarray, open_: np.ndarray, fac: int) -> np.ndarray
 
 
 @nb.njit(cache=True)
-def _faces_kernel(bits, open_, last, shifts):
+def _faces_kernel(bits: np.ndarray, open_: np.ndarray, last: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     nx, ny, nz = open_.shape
     faces = np.zeros((3, nx, ny, nz), dtype=np.bool_)
     for i in range(nx):
@@ -188,7 +196,7 @@ def _faces_kernel(bits, open_, last, shifts):
 
 
 @nb.njit(cache=True, inline="always")
-def _neighbour(c, d, nx, ny, nz):
+def _neighbour(c: int, d: int, nx: int, ny: int, nz: int) -> tuple[int, int]:
     """Flat index of 6-neighbour ``d`` (-x, +x, -y, +y, -z, +z) of flat voxel ``c`` and the lower of the two
     (where their face is stored); (-1, -1) off the grid."""
     syz = ny * nz
@@ -202,12 +210,12 @@ def _neighbour(c, d, nx, ny, nz):
 
 
 @nb.njit(cache=True, inline="always")
-def _face_open(faces, d, lo, ny, nz):
+def _face_open(faces: np.ndarray, d: int, lo: int, ny: int, nz: int) -> bool:
     return faces[d // 2, lo // (ny * nz), (lo // nz) % ny, lo % nz]
 
 
 @nb.njit(cache=True)
-def _label_components(mask, faces):
+def _label_components(mask: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     """6-connected components of ``mask`` through passable faces, numbered 1.. in raster order of their first
     voxel (as ``scipy.ndimage.label`` numbers them); returns (int32 labels, count)."""
     nx, ny, nz = mask.shape
