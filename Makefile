@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export FASTRTPS_DEFAULT_PROFILES_FILE := $(CURDIR)/config/fastdds_localhost.xml
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: venv test lint format demo clean
+.PHONY: venv test lint typecheck format demo clean
 
 venv: $(STAMP_PROJECT)
 
@@ -38,6 +38,11 @@ $(STAMP_PROJECT): $(STAMP_IFACE) setup.py setup.cfg package.xml
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+# mypy alone (its configuration, mypy.ini, names the packages it checks).
+typecheck: venv
+	$(VENV)/bin/mypy
 
 format: venv
 	$(VENV)/bin/ruff format .
