@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gem_occ_ros.errors import DataError
+from gem_occ_ros.ros.environment import local_ros_environment
 
 if TYPE_CHECKING:
     from gem_occ_ros.mapper import Mapper
@@ -32,7 +33,6 @@ __all__ = ["add_arguments", "main", "run_demo"]
 
 _PKG = Path(__file__).resolve().parent
 _REPO = _PKG.parent
-_SHARE = Path(sys.prefix) / "share" / "gem_occ_ros" / "config"
 _ROS_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")
 PANO_FRAMES = 60  # default viewpoints with --pano
 PANO_RATE = 3.0  # default playback rate with --pano: one 6-camera group every 0.33 s (integrate ~200 ms, spikes 0.65 s)
@@ -74,28 +74,6 @@ def _config_file(arg: str | None) -> Path:
         if cand.is_file():
             return cand
     raise DataError("config/gem_occ.yaml not found (pass --config)")
-
-
-def _profile() -> Path:
-    for cand in (
-        _REPO / "config" / "fastdds_localhost.xml",
-        Path(sys.prefix) / "share/gem_occ_ros/config/fastdds_localhost.xml",
-    ):
-        if cand.is_file():
-            return cand
-    raise DataError("config/fastdds_localhost.xml not found")
-
-
-def ros_environment(domain_id: int | None = None) -> dict[str, str]:
-    """Environment of every demo process: localhost only, the repo's DDS profile, the demo's own domain."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile())
-    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else 120 + os.getpid() % 80)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_REPO), env.get("PYTHONPATH", "")) if p)
-    return env
 
 
 class _Steps:
@@ -149,7 +127,7 @@ def _sample_points(gt: Any, n: int, rng: np.random.Generator) -> tuple[np.ndarra
 
 def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     """Run every step; returns the summary (also written to ``out/summary.json``)."""
-    env = ros_environment()
+    env = local_ros_environment()
     os.environ.update(
         {k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")}
     )

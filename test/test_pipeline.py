@@ -18,8 +18,6 @@ from gem_occ_ros.ros.feed import frame_messages
 from gem_occ_ros.sync import PUBLISH_ORDER
 from gem_occ_ros.types import LocalEvidence, Observation
 
-pytest.importorskip("sensor_msgs.msg")  # the messages are built as rclpy messages (no DDS involved)
-
 ROOM = BoxRoom(width=64, height=48)
 
 
@@ -105,9 +103,9 @@ def test_depth_16uc1_and_missing_semantic():
 
 
 def test_rosbags_messages_work_like_rclpy_ones():
-    typestore = pytest.importorskip("rosbags.typesys").get_typestore(
-        pytest.importorskip("rosbags.typesys").Stores.ROS2_JAZZY
-    )
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
     m = flat_mapper()
     p = MappingPipeline(config(), mapper=m, realtime=False)
     seq = frames(2)
@@ -262,7 +260,6 @@ def test_reset_discards_queued_frames():
 
 
 def test_real_mapper_replay_is_deterministic_and_matches_ground_truth():
-    pytest.importorskip("numba")
     room = BoxRoom(width=160, height=120)
     seq = [room.observation(i, 8) for i in range(8)]
 
@@ -373,7 +370,6 @@ def test_warm_up_compiles_every_kernel_a_multi_room_run_uses(tmp_path):
     Checked in a fresh interpreter, on the kernels' compiled signatures (a kernel loaded from numba's disk cache
     counts as compiled too), so the other tests of this session do not hide a kernel the warm-up misses.
     """
-    pytest.importorskip("numba")
     import json
     import subprocess
     import sys

@@ -98,11 +98,9 @@ def _stat(values: list[float]) -> dict[str, float]:
 
 def _octomap(
     frames: list[tuple[LocalEvidence, np.ndarray]], stride: int, max_range: float, skip: int
-) -> dict[str, Any] | None:
-    try:
-        import pyoctomap
-    except ImportError:
-        return None
+) -> dict[str, Any]:
+    import pyoctomap
+
     tree = pyoctomap.OcTree(0.05)
     times = []
     for ev, _ in frames:
@@ -164,9 +162,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             row["mb_per_m2_floor"] = row["memory_mb"] / max(_floor_area(frames, s, max_range), 1e-9)
             if not args.no_octomap:
                 octo = _octomap(frames, s, max_range, args.skip)
-                if octo is not None:
-                    row["octomap"] = octo
-                    row["ratio"] = gem["total"]["median"] / octo["ms"]["median"]
+                row["octomap"] = octo
+                row["ratio"] = gem["total"]["median"] / octo["ms"]["median"]
             rows.append(row)
             if (w, h) == sizes[0] and s == strides[0]:
                 rng = np.random.default_rng(args.seed)

@@ -23,10 +23,9 @@ import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError
+from gem_occ_ros.ros.environment import local_ros_environment
 
 __all__ = ["add_arguments", "main", "run"]
-
-_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_localhost.xml"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,15 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", type=Path, default=None, help="keep the node's log here")
 
 
-def _ros_env() -> dict[str, str]:
-    # Localhost only, and a domain of our own unless the caller chose one: the bench never joins other graphs.
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    if _PROFILE.is_file():
-        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(_PROFILE))
-    return dict(os.environ, PYTHONUNBUFFERED="1")
-
-
 def _node_command() -> list[str]:
     script = Path(sys.executable).with_name("gem_occ_node")
     return [str(script)] if script.exists() else [sys.executable, "-m", "gem_occ_ros.ros.node"]
@@ -61,7 +51,8 @@ def _node_command() -> list[str]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the benchmark; returns the results (see the keys of the table)."""
-    env = _ros_env()
+    env = local_ros_environment()
+    os.environ.update(env)
     import rclpy
 
     from gem_occ_ros.data.box_room import BoxRoom
