@@ -39,7 +39,8 @@ VOXEL_DTYPE = np.dtype(
         "itemsize": 24,
     }
 )
-"""Point layout of ``gem_occ/occupied_voxels`` (docs/interfaces.md): x, y, z, rgb float32, label uint8, p_occ float32."""
+"""Point layout of ``gem_occ/occupied_voxels`` (docs/interfaces.md): x, y, z, rgb (float32), label (uint8), p_occ
+(float32)."""
 
 _HOST_BIG = sys.byteorder == "big"
 _SKIPPED_NAMES = ("", "_")  # PCL pads with unnamed / "_" fields; they carry no data

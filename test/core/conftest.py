@@ -8,8 +8,8 @@ import pytest
 from gem_occ_ros.bench.room import Frame, default_room, evidence_from_frame, room_sequence
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
-from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.labels import NUM_CLASSES
+from gem_occ_ros.mapper import Mapper
 
 from .core_flat import FLAT
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from gem_occ_ros.bench.room import Frame, evidence_from_frame, room_sequence
-from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup
 
 from .core_flat import FLAT

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gem_occ_ros.mapper import load_map
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
 from gem_occ_ros.errors import MapFormatError
+from gem_occ_ros.mapper import load_map
 
 
 @pytest.fixture(scope="module")

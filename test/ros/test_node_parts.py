@@ -3,13 +3,12 @@ client's bounded output buffers."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import InputError
+from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import descriptor_for
 from gem_occ_ros.ros.services import resolve_map_path, service_callback
@@ -27,10 +26,9 @@ def test_map_paths_are_confined_to_map_dir(tmp_path):
 
 
 def test_graph_message_and_markers():
-    node = SimpleNamespace(id=2, bounds_min=(0, 0, 0), bounds_max=(4, 3, 2.5), num_gaussians=7, anchor=np.eye(4),
-                           last_update_ns=1_500_000_000, active=True)  # fmt: skip
-    other = SimpleNamespace(id=5, bounds_min=(4, 0, 0), bounds_max=(8, 3, 2.5), num_gaussians=1, anchor=np.eye(4))
-    edge = SimpleNamespace(from_id=2, to_id=5, doorway=(4, 1.5, 1), traversals=3)
+    node = SubmapNode(2, (0, 0, 0), (4, 3, 2.5), 7, np.eye(4), last_update_ns=1_500_000_000, active=True)
+    other = SubmapNode(5, (4, 0, 0), (8, 3, 2.5), 1, np.eye(4))
+    edge = GraphEdge(2, 5, (4, 1.5, 1), traversals=3)
     msg = submap_graph_msg([node, other], [edge], active=2, frame_id="map", stamp=_stamp())
     assert msg.active_submap == 2 and [s.id for s in msg.submaps] == [2, 5]
     assert msg.submaps[0].last_update.sec == 1 and msg.submaps[0].last_update.nanosec == 500_000_000
