@@ -182,7 +182,8 @@ def _ground(scene: Scene, xy: np.ndarray, z_prev: float) -> float:
 
 def _stair_polyline(scene: Scene, up: bool) -> np.ndarray:
     """The walking line through the U-shaped stairwell (3D, ground level), bottom to top or reverse."""
-    from gem_occ_ros.data.layout import FLIGHT, LANDING, RUN, STEPS, WALL
+    from gem_occ_ros.data.layout import FLIGHT, LANDING, RUN, STEPS
+    from gem_occ_ros.data.scene_builder import WALL
 
     s = next(r for r in scene.rooms if r.kind == "stairwell")
     x0, y0 = s.lo[0], s.lo[1]
