@@ -5,17 +5,28 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "BED",
+    "CEILING",
+    "CHAIR",
     "CLASS_COLORS",
     "CLASS_IDS",
     "CLASS_NAMES",
     "EMPTY",
+    "FLOOR",
+    "FURNITURE",
     "IGNORE",
     "LABEL_NAMES",
     "NUM_CLASSES",
+    "OBJECTS",
+    "SOFA",
     "STATE_FREE",
     "STATE_NAMES",
     "STATE_OCCUPIED",
     "STATE_UNKNOWN",
+    "TABLE",
+    "TV",
+    "WALL",
+    "WINDOW",
     "label_colors",
 ]
 
@@ -41,6 +52,8 @@ CLASS_NAMES: tuple[str, ...] = (
 NUM_CLASSES = len(CLASS_NAMES)
 CLASS_IDS: tuple[int, ...] = tuple(range(1, NUM_CLASSES + 1))
 LABEL_NAMES: dict[int, str] = {EMPTY: "empty", **dict(zip(CLASS_IDS, CLASS_NAMES)), IGNORE: "unknown"}
+CEILING, FLOOR, WALL, WINDOW, CHAIR, BED, SOFA, TABLE, TV, FURNITURE, OBJECTS = CLASS_IDS
+"""The class ids by name, in ``CLASS_NAMES`` order."""
 
 CLASS_COLORS = np.array(
     [

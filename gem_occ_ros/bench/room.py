@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gem_occ_ros.data.box_room import FURNITURE, TABLE, Box, Scene, intrinsics, look_at
-from gem_occ_ros.labels import NUM_CLASSES
+from gem_occ_ros.data.box_room import Box, Scene, intrinsics, look_at
+from gem_occ_ros.labels import FURNITURE, NUM_CLASSES, TABLE
 from gem_occ_ros.types import LocalEvidence
 
 __all__ = ["Frame", "default_room", "evidence_from_frame", "room_sequence", "surface_voxels"]

@@ -13,15 +13,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN, label_colors
+from gem_occ_ros.labels import (
+    CEILING,
+    FLOOR,
+    FURNITURE,
+    STATE_FREE,
+    STATE_OCCUPIED,
+    STATE_UNKNOWN,
+    WALL,
+    label_colors,
+)
 from gem_occ_ros.types import Observation
 
 __all__ = [
-    "CEILING",
-    "FLOOR",
-    "FURNITURE",
-    "TABLE",
-    "WALL",
     "Box",
     "BoxRoom",
     "Scene",
@@ -30,9 +34,6 @@ __all__ = [
     "look_at",
     "pinhole_directions",
 ]
-
-CEILING, FLOOR, WALL, TABLE, FURNITURE = 1, 2, 3, 8, 10
-"""Label ids (``gem_occ_ros.labels``) the box rooms use."""
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from gem_occ_ros.data.scene import Room
-from gem_occ_ros.data.scene_builder import BED, CHAIR, FURN, OBJ, SOFA, TABLE, TV, Footprint, SceneBuilder
+from gem_occ_ros.data.scene_builder import Footprint, SceneBuilder
+from gem_occ_ros.labels import BED, CHAIR, SOFA, TABLE, TV
+from gem_occ_ros.labels import FURNITURE as FURN
+from gem_occ_ros.labels import OBJECTS as OBJ
 
 __all__ = ["Furnisher"]
 

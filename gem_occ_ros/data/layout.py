@@ -13,7 +13,10 @@ import numpy as np
 
 from gem_occ_ros.data.furniture import Furnisher
 from gem_occ_ros.data.scene import Light, Room, Scene
-from gem_occ_ros.data.scene_builder import CEIL, FLOOR, SLAB, WALL, WALLC, WINDOW, Footprint, SceneBuilder
+from gem_occ_ros.data.scene_builder import SLAB, WALL, Footprint, SceneBuilder
+from gem_occ_ros.labels import CEILING as CEIL
+from gem_occ_ros.labels import FLOOR, WINDOW
+from gem_occ_ros.labels import WALL as WALLC
 
 __all__ = ["FLIGHT", "LANDING", "MAX_ROOMS_PER_SIDE", "RUN", "STEPS", "make_building", "make_room_scene"]
 

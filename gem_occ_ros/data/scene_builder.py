@@ -14,23 +14,15 @@ import numpy as np
 
 from gem_occ_ros.data.scene import Box, Doorway, Light, Room, Scene
 from gem_occ_ros.data.textures import make_material
+from gem_occ_ros.labels import CEILING as CEIL
+from gem_occ_ros.labels import FLOOR, WINDOW
+from gem_occ_ros.labels import WALL as WALLC
 
 __all__ = [
-    "BED",
-    "CEIL",
-    "CHAIR",
     "DOOR_H",
     "DOOR_W",
-    "FLOOR",
-    "FURN",
-    "OBJ",
     "SLAB",
-    "SOFA",
-    "TABLE",
-    "TV",
     "WALL",
-    "WALLC",
-    "WINDOW",
     "Footprint",
     "SceneBuilder",
 ]
@@ -42,8 +34,6 @@ SLAB = 0.1
 DOOR_W, DOOR_H = 0.95, 2.05
 """Door opening width and height (m)."""
 
-CEIL, FLOOR, WALLC, WINDOW, CHAIR, BED, SOFA, TABLE, TV, FURN, OBJ = range(1, 12)
-"""The 11 class ids the boxes are labelled with."""
 
 Footprint = tuple[float, float, float, float]
 """A footprint on the floor plane: (x_min, y_min, x_max, y_max) (m)."""

@@ -18,12 +18,12 @@ from scipy.sparse import csgraph
 
 from gem_occ_ros.data.render import cube_face_rotations
 from gem_occ_ros.data.scene import Room, Scene
+from gem_occ_ros.labels import FLOOR
 
 __all__ = ["WalkGrid", "look_rotation", "pano_viewpoints", "plan_tour", "trajectory"]
 
 _RES = 0.05
 _CLEARANCE = 0.32
-_FLOOR = 2
 
 
 def look_rotation(yaw: float, pitch_down: float = 0.0) -> np.ndarray:
@@ -79,7 +79,7 @@ def _walk_grid(scene: Scene, z: float) -> WalkGrid:
 
     for bx in scene.boxes:
         a, b = span(bx.lo, bx.hi)
-        if bx.label == _FLOOR and abs(bx.hi[2] - z) < 0.05:
+        if bx.label == FLOOR and abs(bx.hi[2] - z) < 0.05:
             support[a[0] : b[0], a[1] : b[1]] = True
     for bx in scene.boxes:
         # Anything between knee and head height blocks; the floor the camera stands on does not.
@@ -173,7 +173,7 @@ def _ground(scene: Scene, xy: np.ndarray, z_prev: float) -> float:
     """Height of the highest floor surface under xy that is at most a step above z_prev."""
     best = -np.inf
     for bx in scene.boxes:
-        if bx.label != _FLOOR:
+        if bx.label != FLOOR:
             continue
         if bx.lo[0] <= xy[0] <= bx.hi[0] and bx.lo[1] <= xy[1] <= bx.hi[1] and bx.hi[2] <= z_prev + 0.3:
             best = max(best, bx.hi[2])

@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gem_occ_ros.config import MapperConfig
-from gem_occ_ros.data.box_room import FLOOR, TABLE, Scene, pinhole_directions
+from gem_occ_ros.data.box_room import Scene, pinhole_directions
+from gem_occ_ros.labels import FLOOR, TABLE
 from gem_occ_ros.types import Observation, ObservationGroup
 
 if TYPE_CHECKING:

@@ -5,10 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from gem_occ_ros.data.box_room import (
-    CEILING,
-    FLOOR,
-    FURNITURE,
-    WALL,
     Box,
     BoxRoom,
     Scene,
@@ -16,7 +12,7 @@ from gem_occ_ros.data.box_room import (
     look_at,
     pinhole_directions,
 )
-from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.labels import CEILING, FLOOR, FURNITURE, STATE_OCCUPIED, WALL
 
 
 def test_cast_hits_the_faces_and_the_boxes_exactly():
