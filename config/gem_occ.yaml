@@ -2,7 +2,7 @@
 gem_occ:
   ros__parameters:
     cameras: ["camera"]            # camera namespaces; same stamp across cameras = one pano-centric group
-    pose_source: topic             # topic (<cam>/pose) | tf (map -> image frame_id from /tf, /tf_static)
+    pose_source: topic             # topic (<cam>/pose PoseStamped) | odom (<cam>/pose Odometry) | tf (map -> image frame_id)
     map_frame: map
     map_dir: maps                  # save_map / load_map paths resolve under it (relative to the working dir)
     publish_rate: 1.0              # Hz of gem_occ/occupied_voxels and the submap graph; 0 = off
@@ -97,10 +97,18 @@ gem_occ:
       tf_tolerance: 0.0            # s a stamp may lie outside the /tf history (nearest transform used)
       input_reliability: best_effort   # best_effort (sensor data) | reliable
       input_depth: 5
+      image_transport: ["raw"]     # raw (<cam>/image) | compressed (<cam>/image/compressed); one entry or one per camera
+      depth_transport: ["raw"]     # raw (<cam>/depth) | compressedDepth (<cam>/depth/compressedDepth)
+      depth_scale: 1000.0          # units per metre of 16UC1 depth (REP 118: millimetres)
+      label_map: ""                # YAML label map onto the 11 classes (config/label_maps/nyu40.yaml); "" = none
       publish_scope: local         # local | submap | map
       publish_resolution: 0.05     # m
       local_radius: 4.0            # m half-width of the local scope around the camera
       max_publish_cells: 1000000
+      grid_scope: local            # gem_occ/occupancy_grid: local (local_radius) | map | off
+      grid_resolution: 0.05        # m
+      grid_min_z: 0.1              # m: height band projected into the grid (map frame)
+      grid_max_z: 1.8
       diagnostics_period: 1.0      # s
       warn_period: 5.0             # s between repeats of one warning
       max_query_cells: 4000000     # query_occupancy refuses larger requests

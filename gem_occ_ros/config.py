@@ -32,7 +32,13 @@ class MapperConfig(ConfigSection):
     """The whole configuration: top-level node inputs plus the mapper, predictor, hierarchy and node sections."""
 
     cameras: list[str] = param(["camera"], "Camera namespaces; messages of all cameras with one stamp form a group")
-    pose_source: str = param("topic", "Where camera poses come from: <cam>/pose topic or /tf", choices=("topic", "tf"))
+    pose_source: str = param(
+        "topic",
+        "Where camera poses come from: topic = <cam>/pose as geometry_msgs/PoseStamped of the optical frame in "
+        "map_frame; odom = <cam>/pose as nav_msgs/Odometry (header.frame_id = map_frame, child_frame_id = the "
+        "robot; the camera's offset from it looked up in /tf_static, /tf); tf = map_frame -> image frame_id from /tf",
+        choices=("topic", "odom", "tf"),
+    )
     map_frame: str = param("map", "Frame id of the map (outputs and query default)")
     map_dir: str = param("maps", "Folder for save_map / load_map; relative paths resolve under it")
     publish_rate: float = param(1.0, "Rate (Hz) of the occupied voxel cloud and graph outputs", min=0.0, max=100.0)
@@ -46,6 +52,12 @@ class MapperConfig(ConfigSection):
             raise ConfigError(f"{prefix}cameras: needs at least one camera namespace")
         if len(set(self.cameras)) != len(self.cameras):
             raise ConfigError(f"{prefix}cameras: duplicate namespaces in {self.cameras}")
+        for name in ("image_transport", "depth_transport"):
+            n = len(getattr(self.node, name))
+            if n not in (1, len(self.cameras)):
+                raise ConfigError(
+                    f"{prefix}node.{name}: {n} entries for {len(self.cameras)} cameras (give one, or one per camera)"
+                )
 
     @classmethod
     def from_yaml(cls, path: str | Path, *, node_name: str = NODE_NAME) -> MapperConfig:

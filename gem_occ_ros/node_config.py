@@ -11,7 +11,12 @@ from dataclasses import dataclass
 from gem_occ_ros.config_section import ConfigSection, param
 from gem_occ_ros.errors import ConfigError
 
-__all__ = ["NodeConfig"]
+__all__ = ["DEPTH_TRANSPORTS", "IMAGE_TRANSPORTS", "NodeConfig"]
+
+IMAGE_TRANSPORTS = ("raw", "compressed")
+"""Colour transports (image_transport's names): the topic is <cam>/image, or <cam>/image/compressed."""
+DEPTH_TRANSPORTS = ("raw", "compressedDepth")
+"""Depth transports: the topic is <cam>/depth, or <cam>/depth/compressedDepth."""
 
 
 @dataclass
@@ -73,6 +78,27 @@ class NodeConfig(ConfigSection):
         choices=("best_effort", "reliable"),
     )
     input_depth: int = param(5, "QoS history depth of each camera input", min=1, max=1000)
+    # --- input formats
+    image_transport: list[str] = param(
+        ["raw"],
+        "Colour transport per camera (one entry = every camera): raw subscribes <cam>/image (sensor_msgs/Image); "
+        "compressed subscribes <cam>/image/compressed (sensor_msgs/CompressedImage, JPEG or PNG), as "
+        "image_transport names it",
+    )
+    depth_transport: list[str] = param(
+        ["raw"],
+        "Depth transport per camera (one entry = every camera): raw subscribes <cam>/depth (sensor_msgs/Image); "
+        "compressedDepth subscribes <cam>/depth/compressedDepth (image_transport's 16-bit PNG behind a 12-byte "
+        "header)",
+    )
+    depth_scale: float = param(
+        1000.0, "Units per metre of integer (16UC1) depth images: 1000 = millimetres (REP 118)", min=1e-6
+    )
+    label_map: str = param(
+        "",
+        "YAML file mapping the label ids of <cam>/semantic onto the 11 classes (e.g. config/label_maps/nyu40.yaml); "
+        "empty = the labels already use the 11 classes",
+    )
     # --- outputs
     publish_scope: str = param(
         "local",
@@ -84,6 +110,19 @@ class NodeConfig(ConfigSection):
     local_radius: float = param(4.0, "Half-width (m) of the local publish box around the camera", min=0.1, max=100.0)
     max_publish_cells: int = param(
         1_000_000, "Grid cells a published cloud may sample; a larger scope is cropped around the camera", min=1
+    )
+    grid_scope: str = param(
+        "local",
+        "Region of gem_occ/occupancy_grid (published with the voxel cloud): local = a square of local_radius around "
+        "the latest camera; map = the whole map; off = not published",
+        choices=("local", "map", "off"),
+    )
+    grid_resolution: float = param(0.05, "Cell size (m) of gem_occ/occupancy_grid", min=0.01, max=2.0)
+    grid_min_z: float = param(
+        0.1, "Bottom (m, map frame) of the height band projected into the grid", min=-100.0, max=100.0
+    )
+    grid_max_z: float = param(
+        1.8, "Top (m, map frame) of the height band projected into the grid", min=-100.0, max=100.0
     )
     diagnostics_period: float = param(1.0, "Period (s) of /diagnostics", min=0.1, max=3600.0)
     warn_period: float = param(5.0, "The same warning is logged at most once per this many seconds", min=0.0)
@@ -98,3 +137,14 @@ class NodeConfig(ConfigSection):
     def validate(self, *, prefix: str = "") -> None:
         if not self.autosave_path:
             raise ConfigError(f"{prefix}autosave_path: must not be empty")
+        for name, allowed in (("image_transport", IMAGE_TRANSPORTS), ("depth_transport", DEPTH_TRANSPORTS)):
+            values = getattr(self, name)
+            if not values or any(v not in allowed for v in values):
+                raise ConfigError(f"{prefix}{name}: {values!r}: each entry must be one of {', '.join(allowed)}")
+        if self.grid_max_z <= self.grid_min_z:
+            raise ConfigError(f"{prefix}grid_max_z: {self.grid_max_z} must be above grid_min_z {self.grid_min_z}")
+
+    def transport(self, name: str, index: int) -> str:
+        """The ``image_transport`` or ``depth_transport`` entry of camera number ``index``."""
+        values: list[str] = getattr(self, name)
+        return values[0] if len(values) == 1 else values[index]
