@@ -13,8 +13,8 @@ import numpy as np
 __all__ = ["FreeBetaRows", "SplatRows"]
 
 
-class SplatRows(Protocol):
-    """The ``n`` rows ``core.query.accumulate_box_sums`` splats into a box grid."""
+class _Rows(Protocol):
+    """``n`` Gaussians with their centres and covariances."""
 
     @property
     def n(self) -> int: ...
@@ -30,13 +30,17 @@ class SplatRows(Protocol):
         ...
 
     @property
-    def prec(self) -> np.ndarray:
-        """(n, 6) inverse covariance upper triangles."""
-        ...
-
-    @property
     def logodds(self) -> np.ndarray:
         """(n,) occupancy log-odds."""
+        ...
+
+
+class SplatRows(_Rows, Protocol):
+    """The rows ``core.query.accumulate_box_sums`` splats into a box grid."""
+
+    @property
+    def prec(self) -> np.ndarray:
+        """(n, 6) inverse covariance upper triangles."""
         ...
 
     @property
@@ -45,28 +49,10 @@ class SplatRows(Protocol):
         ...
 
 
-class FreeBetaRows(Protocol):
-    """The ``n`` rows ``core.freespace`` reads (centres, covariances) and updates in place (log-odds, free counts)."""
-
-    @property
-    def n(self) -> int: ...
-
-    @property
-    def mu(self) -> np.ndarray:
-        """(n, 3) centres."""
-        ...
-
-    @property
-    def cov(self) -> np.ndarray:
-        """(n, 6) covariance upper triangles."""
-        ...
-
-    @property
-    def logodds(self) -> np.ndarray:
-        """(n,) occupancy log-odds, lowered in place."""
-        ...
+class FreeBetaRows(_Rows, Protocol):
+    """The rows ``core.freespace`` reads and updates in place (log-odds lowered, free counts raised)."""
 
     @property
     def free_count(self) -> np.ndarray:
-        """(n,) free-ray counts, raised in place."""
+        """(n,) free-ray counts."""
         ...

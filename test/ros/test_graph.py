@@ -2,28 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
 from builtin_interfaces.msg import Time
+from graph_sample import sample_graph
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
-from gem_occ_ros.hierarchy.graph import BuildingGraph, GraphEdge, SubmapNode
+from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
-
-
-def _graph() -> BuildingGraph:
-    def node(i, lo, hi, floor, active):
-        a = np.eye(4)
-        a[:3, 3] = 0.5 * (np.asarray(lo) + np.asarray(hi))
-        return SubmapNode(i, lo, hi, 1000 * i, a, floor, 12.5, 3_000_000_123, active)
-
-    nodes = [
-        node(1, (0, 0, 0), (4, 4, 2.6), 0, False),
-        node(2, (4.1, 0, 0), (8, 4, 2.6), 0, True),
-        node(5, (0, 0, 2.9), (4, 4, 5.5), 1, False),
-    ]
-    edges = [GraphEdge(1, 2, (4.05, 2.0, 1.0), 3, True), GraphEdge(1, 5, (1.0, 1.0, 2.8), 1, False)]
-    return BuildingGraph(nodes, edges, active_submap=2)
 
 
 def _msg(g: BuildingGraph):
@@ -33,7 +18,7 @@ def _msg(g: BuildingGraph):
 
 
 def test_submap_graph_message_of_a_building_graph_is_well_formed():
-    msg = _msg(_graph())
+    msg = _msg(sample_graph())
     assert type(msg).__name__ == "SubmapGraph"
     assert msg.header.frame_id == "map"
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (7, 500_000_000)
@@ -52,13 +37,13 @@ def test_submap_graph_message_of_a_building_graph_is_well_formed():
 
 
 def test_active_submap_defaults_to_the_one_flagged_active():
-    g = _graph()
+    g = sample_graph()
     msg = submap_graph_msg(g.nodes, g.edges, frame_id="map", stamp=Time())
     assert msg.active_submap == 2
 
 
 def test_marker_array_of_a_building_graph_is_well_formed():
-    markers = graph_markers(_msg(_graph())).markers
+    markers = graph_markers(_msg(sample_graph())).markers
     assert markers[0].action == Marker.DELETEALL
     adds = markers[1:]
     assert len({(m.ns, m.id) for m in adds}) == len(adds)
@@ -72,4 +57,4 @@ def test_marker_array_of_a_building_graph_is_well_formed():
     assert active[2] > active[1] == active[5]
     assert len(lines[0].points) == 4 * 2
     assert all(t.text for t in texts)
-    assert serialize_message(graph_markers(_msg(_graph())))
+    assert serialize_message(graph_markers(_msg(sample_graph())))
