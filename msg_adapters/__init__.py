@@ -25,6 +25,7 @@ from msg_adapters.image import (
     image_to_rgb,
     ndarray_to_image,
 )
+from msg_adapters.occupancy_grid import occupancy_grid_msg, occupancy_grid_to_array
 from msg_adapters.pointcloud import (
     DATATYPES,
     VOXEL_DTYPE,
@@ -76,6 +77,8 @@ __all__ = [
     "matrix_to_transform_stamped",
     "ndarray_to_image",
     "ns_to_stamp",
+    "occupancy_grid_msg",
+    "occupancy_grid_to_array",
     "odometry_to_matrix",
     "pack_rgb",
     "pointcloud2_dtype",
