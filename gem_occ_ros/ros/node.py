@@ -21,13 +21,14 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
@@ -50,9 +51,29 @@ from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
 from gem_occ_ros.sync import INPUT_ORDER
 
-__all__ = ["GemOccNode", "main"]
+__all__ = ["GemOccNode", "camera_input_topics", "main"]
 
 _POLL_PERIOD = 0.05  # s: wall-clock timeouts of the synchronizer when streams stop
+
+
+def camera_input_topics(cfg: MapperConfig, index: int) -> list[tuple[str, str, type]]:
+    """(stream, topic relative to the camera namespace, message type) of camera number ``index``'s inputs.
+
+    The colour and depth transports follow image_transport's naming (``image/compressed``,
+    ``depth/compressedDepth``); the pose is a PoseStamped (``pose_source: topic``), an Odometry (``odom``) or
+    not subscribed (``tf``).
+    """
+    nc = cfg.node
+    compressed_image = nc.transport("image_transport", index) == "compressed"
+    compressed_depth = nc.transport("depth_transport", index) == "compressedDepth"
+    by_stream: dict[str, tuple[str, type] | None] = {
+        "image": ("image/compressed", CompressedImage) if compressed_image else ("image", Image),
+        "camera_info": ("camera_info", CameraInfo),
+        "depth": ("depth/compressedDepth", CompressedImage) if compressed_depth else ("depth", Image),
+        "semantic": ("semantic", Image),
+        "pose": {"topic": ("pose", PoseStamped), "odom": ("pose", Odometry)}.get(cfg.pose_source),
+    }
+    return [(stream, *entry) for stream in INPUT_ORDER if (entry := by_stream[stream]) is not None]
 
 
 class GemOccNode(Node):
@@ -110,23 +131,23 @@ class GemOccNode(Node):
         self._worker.start()
 
         qos = input_qos(nc)
-        streams = [s for s in INPUT_ORDER if s != "pose" or cfg.pose_source == "topic"]
         handlers = {
-            "image": (Image, self.pipeline.on_image),
-            "camera_info": (CameraInfo, self.pipeline.on_camera_info),
-            "depth": (Image, self.pipeline.on_depth),
-            "semantic": (Image, self.pipeline.on_semantic),
-            "pose": (PoseStamped, self.pipeline.on_pose),
+            "image": self.pipeline.on_image,
+            "camera_info": self.pipeline.on_camera_info,
+            "depth": self.pipeline.on_depth,
+            "semantic": self.pipeline.on_semantic,
+            "pose": self.pipeline.on_pose,
         }
         inputs = []
-        for cam in cfg.cameras:
-            subs = []
-            for stream in streams:
-                msg_type, handler = handlers[stream]
-                subs.append(self._subscribe(msg_type, f"{cam}/{stream}", qos, cam, handler))
-            base = subs[0].topic_name.rsplit("/", 1)[0]
-            inputs.append(f"{base}/{{{','.join(streams)}}}")
-        if cfg.pose_source == "tf":
+        for i, cam in enumerate(cfg.cameras):
+            topics = camera_input_topics(cfg, i)
+            subs = [
+                self._subscribe(msg_type, f"{cam}/{suffix}", qos, cam, handlers[stream])
+                for stream, suffix, msg_type in topics
+            ]
+            base = subs[0].topic_name[: -len(topics[0][1]) - 1]
+            inputs.append(f"{base}/{{{','.join(suffix for _, suffix, _ in topics)}}}")
+        if cfg.pose_source in ("tf", "odom"):  # odom: TF relates the odometry's child frame to the camera
             self.create_subscription(
                 TFMessage, "/tf", self._guard(lambda m: self.pipeline.on_tf(m, static=False)), tf_qos(),
                 callback_group=self._inputs,
