@@ -8,7 +8,10 @@
   <maintainer email="gem-occ@example.invalid">gem_occ_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every ROS package the code imports (test/test_package.py checks them against the imports). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -19,14 +22,22 @@
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>gem_occ_interfaces</exec_depend>
+  <!-- launch/gem_occ.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- Python libraries with rosdep keys (the versions tested are the ones requirements.txt pins). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- numba, rosbags, mcap: pip (see requirements.txt); no rosdep keys for them. -->
+  <!-- From pip (requirements.txt), not rosdep: rosbags (its rosdep key python3-rosbags-pip is itself a pip
+       install), mcap (no rosdep key), and the benchmark and simulator libraries pyoctomap and embreex (no rosdep
+       keys). -->
 
   <test_depend>python3-pytest</test_depend>
 
