@@ -27,7 +27,7 @@ from gem_occ_ros.data.targets import TargetSpec
 from gem_occ_ros.errors import DataError, InputError
 from gem_occ_ros.types import Observation, validate_pose
 
-__all__ = ["CONVERTERS", "convert", "read_7scenes", "read_replica"]
+__all__ = ["CONVERTERS", "convert", "read_7scenes", "read_7scenes_files", "read_replica"]
 
 REPLICA_DEPTH_SCALE = 6553.5
 _REPLICA_CAMERA = {"w": 1200, "h": 680, "fx": 600.0, "fy": 600.0, "cx": 599.5, "cy": 339.5, "scale": 6553.5}
@@ -60,6 +60,14 @@ def _rgb(path: Path) -> np.ndarray:
 
 def read_7scenes(folder: str | Path, *, stride: int = 1, limit: int | None = None) -> Iterator[Observation]:
     """Posed RGB-D frames of a 7-Scenes / 3DMatch folder, sorted by frame number (recursing into seq-XX)."""
+    for obs, _color in read_7scenes_files(folder, stride=stride, limit=limit):
+        yield obs
+
+
+def read_7scenes_files(
+    folder: str | Path, *, stride: int = 1, limit: int | None = None
+) -> Iterator[tuple[Observation, Path]]:
+    """The frames of :func:`read_7scenes`, each with the colour file it was decoded from (its encoded bytes)."""
     folder = Path(folder)
     poses = sorted(folder.rglob("frame-*.pose.txt"))
     if not poses:
@@ -89,7 +97,7 @@ def read_7scenes(folder: str | Path, *, stride: int = 1, limit: int | None = Non
         depth = read_depth_png(dpath, invalid=(0, 65535))
         if depth.shape != rgb.shape[:2]:
             raise DataError(f"{dpath}: depth {depth.shape} and color {rgb.shape[:2]} sizes differ")
-        yield Observation(stamp=idx / 30.0, rgb=rgb, K=K.copy(), T_world_cam=_orthonormalize(T), depth=depth)
+        yield Observation(stamp=idx / 30.0, rgb=rgb, K=K.copy(), T_world_cam=_orthonormalize(T), depth=depth), color
         n += 1
 
 
