@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from gem_occ_ros.bag.frames import CameraTopics, MessageFactory, StampedMessage, TopicTemplates
+from gem_occ_ros.bag.outputs import OutputRecorder
 from gem_occ_ros.bag.reader import BagReader
 from gem_occ_ros.bag.typestore import jazzy_typestore
 from gem_occ_ros.config import MapperConfig
@@ -29,10 +30,14 @@ Route = tuple[str, str]  # (camera, stream); camera "" for /tf ("tf") and /tf_st
 
 
 def routes_for(
-    cameras: Iterable[str], templates: TopicTemplates | None = None, *, tf_topic: str = "/tf"
+    cameras: Iterable[str],
+    templates: TopicTemplates | None = None,
+    *,
+    tf_topic: str = "/tf",
+    tf_static_topic: str = "/tf_static",
 ) -> dict[str, Route]:
-    """Topic -> (camera, stream) for the node's inputs of ``cameras`` (plus ``/tf`` and ``/tf_static``)."""
-    routes: dict[str, Route] = {tf_topic: ("", "tf"), "/tf_static": ("", "tf_static")}
+    """Topic -> (camera, stream) for the node's inputs of ``cameras`` (plus the TF topics)."""
+    routes: dict[str, Route] = {tf_topic: ("", "tf"), tf_static_topic: ("", "tf_static")}
     for cam in cameras:
         names = CameraTopics.for_camera(cam, templates)
         for stream in INPUT_ORDER:
@@ -60,6 +65,8 @@ class ReplayReport:
         mb: Map memory (MB).
         error: Why the input ended early (the map holds what came before), or None.
         metrics: IoU / mIoU against ground truth, when given.
+        map: The map file written.
+        outputs: The MCAP of the map outputs written, if any.
     """
 
     input: str
@@ -79,6 +86,7 @@ class ReplayReport:
     error: str | None = None
     metrics: dict[str, Any] | None = None
     map: str | None = None
+    outputs: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -94,6 +102,10 @@ class Replayer:
         progress: Show a tqdm progress bar (stderr).
         warn: Receives warnings of the reader and the pipeline (default: logging).
         pipeline: An existing pipeline (default: a new one with ``realtime=False``).
+        tf_topic: Topic of the dynamic transforms.
+        tf_static_topic: Topic of the static transforms.
+        outputs: Receives the message time of every message fed and the end of the input (writes the map
+            outputs at the publish rate).
     """
 
     def __init__(
@@ -104,13 +116,17 @@ class Replayer:
         progress: bool = True,
         warn: Callable[[str], None] | None = None,
         pipeline: MappingPipeline | None = None,
+        tf_topic: str = "/tf",
+        tf_static_topic: str = "/tf_static",
+        outputs: OutputRecorder | None = None,
     ) -> None:
         self.config = config
         self.templates = templates or TopicTemplates()
         self.progress = progress
         self.warn = warn
         self.pipeline = pipeline or MappingPipeline(config, realtime=False, on_warning=warn)
-        self.routes = routes_for(config.cameras, self.templates)
+        self.routes = routes_for(config.cameras, self.templates, tf_topic=tf_topic, tf_static_topic=tf_static_topic)
+        self.outputs = outputs
         self._clock_topic = CameraTopics.for_camera(config.cameras[0], self.templates).image
         self._stamps: list[int] = []
         self.messages = 0
@@ -131,6 +147,8 @@ class Replayer:
             if topic == self._clock_topic:
                 self._stamps.append(timestamp)
         self.messages += 1
+        if self.outputs is not None:
+            self.outputs.tick(timestamp)
         return True
 
     def _bar(self, total: int | None, desc: str) -> Any:
@@ -182,6 +200,8 @@ class Replayer:
 
     def _finish(self, report: ReplayReport, t0: float) -> ReplayReport:
         self.pipeline.drain()
+        if self.outputs is not None:
+            self.outputs.final()
         report.wall_s = time.perf_counter() - t0
         st = self.pipeline.stats()
         report.frames = st.integrated

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -44,6 +45,9 @@ class BagWriter:
         custom_types: ``{pkg/msg/Name: .msg text}`` of types beyond ROS 2 Jazzy (e.g. gem_occ_interfaces);
             their definitions are stored in the bag like any other.
         typestore: Typestore to serialize with (default: Jazzy plus ``custom_types``).
+        single_file: Write one storage file at ``path`` (e.g. ``outputs.mcap``, what Foxglove opens) instead of a
+            bag folder: the folder is written beside it and its storage file moved to ``path`` on close (MCAP keeps
+            the types and QoS inside the file; metadata.yaml is dropped).
     """
 
     def __init__(
@@ -53,18 +57,21 @@ class BagWriter:
         storage: Literal["mcap", "sqlite3"] = "mcap",
         custom_types: Mapping[str, str] | None = None,
         typestore: Typestore | None = None,
+        single_file: bool = False,
     ) -> None:
         if storage not in STORAGES:
             raise DataError(f"storage: {storage!r} is not one of {', '.join(STORAGES)}")
         self.path = Path(path)
-        if self.path.exists():
-            raise DataError(f"{self.path}: exists already; a bag is never overwritten")
+        self._folder = self.path.with_name(f"{self.path.name}.partial") if single_file else self.path
+        for p in {self.path, self._folder}:
+            if p.exists():
+                raise DataError(f"{p}: exists already; a bag is never overwritten")
         store = typestore if typestore is not None else jazzy_typestore()
         if custom_types:
             store = typestore_with(custom_types, base=store)
         self.typestore: Typestore = store
         self.storage = storage
-        self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self._writer = Writer(self._folder, version=9, storage_plugin=STORAGES[storage])
         self._connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
 
@@ -79,6 +86,10 @@ class BagWriter:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self._writer.close()
+        if self._folder != self.path:
+            (stored,) = (f for f in self._folder.iterdir() if f.suffix in (".mcap", ".db3"))
+            stored.replace(self.path)
+            shutil.rmtree(self._folder)
 
     def add_topic(self, topic: str, msgtype: str, *, qos: Qos | None = None) -> None:
         """Declare a topic with its type and the QoS a player should offer (default reliable, volatile)."""

@@ -1,0 +1,215 @@
+"""The node's map outputs of a replay, as an MCAP for playback in Foxglove or RViz (``DIR/outputs.mcap``).
+
+While a replay runs, :class:`OutputRecorder` writes what ``gem_occ_node`` publishes (the voxel cloud, the
+submap graph markers, the occupancy grid) every ``1 / publish_rate`` seconds of message time, stamped with the
+newest frame, so playing the MCAP shows the map growing as the node would have published it. Before each
+publish the frames already queued are integrated (as the node's worker would have by then); the synchronizer
+is not flushed, so the map is the same with or without outputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from rosbags.typesys.store import Typestore
+
+import msg_adapters as ma
+from gem_occ_ros.bag.blank import blank
+from gem_occ_ros.bag.writer import BagWriter, qos_profile
+from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
+from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.units import NS_PER_S
+
+__all__ = [
+    "GRAPH_MARKERS_TOPIC",
+    "OCCUPANCY_GRID_TOPIC",
+    "OCCUPIED_VOXELS_TOPIC",
+    "OUTPUTS_FILE",
+    "OutputRecorder",
+    "graph_markers",
+]
+
+OCCUPIED_VOXELS_TOPIC = "/gem_occ/occupied_voxels"
+GRAPH_MARKERS_TOPIC = "/gem_occ/submap_graph_markers"
+OCCUPANCY_GRID_TOPIC = "/gem_occ/occupancy_grid"
+OUTPUTS_FILE = "outputs.mcap"
+"""File name of the outputs in a replay's ``--out`` folder."""
+
+_MARKER = "visualization_msgs/msg/Marker"
+
+
+Vec3 = Sequence[float] | np.ndarray
+
+
+def _point(store: Typestore, v: Vec3) -> Any:
+    return store.types["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _pose_at(store: Typestore, v: Vec3) -> Any:
+    return blank(
+        store,
+        "geometry_msgs/msg/Pose",
+        position=_point(store, v),
+        orientation=blank(store, "geometry_msgs/msg/Quaternion", w=1.0),
+    )
+
+
+def _color(store: Typestore, r: float, g: float, b: float, a: float) -> Any:
+    return store.types["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a)
+
+
+def graph_markers(
+    store: Typestore, submaps: Sequence[SubmapNode], edges: Sequence[GraphEdge], *, stamp_ns: int, frame_id: str
+) -> Any:
+    """``gem_occ/submap_graph_markers`` as a rosbags MarkerArray, drawn as the node draws it.
+
+    DELETEALL first, a box per submap (the active one brighter), a label over it, and lines through the
+    doorways of the edges.
+    """
+    M = {name: int(value) for name, _type, value in store.fielddefs[_MARKER][0]}  # the Marker constants
+    header = ma.make_header(ma.ns_to_stamp(stamp_ns, store), frame_id, msg_type=store)
+    markers = [blank(store, _MARKER, header=header, ns="gem_occ", action=M["DELETEALL"])]
+    centres: dict[int, Any] = {}
+    for s in submaps:
+        lo, hi = np.asarray(s.bounds_min, dtype=np.float64), np.asarray(s.bounds_max, dtype=np.float64)
+        c = 0.5 * (lo + hi)
+        centres[int(s.id)] = _point(store, c)
+        size = np.maximum(hi - lo, 0.01)
+        markers.append(
+            blank(
+                store,
+                _MARKER,
+                header=header,
+                ns="gem_occ/submaps",
+                id=int(s.id),
+                type=M["CUBE"],
+                action=M["ADD"],
+                pose=_pose_at(store, c),
+                scale=store.types["geometry_msgs/msg/Vector3"](x=float(size[0]), y=float(size[1]), z=float(size[2])),
+                color=_color(store, 0.2, 0.6, 1.0, 0.35 if s.active else 0.12),
+            )
+        )
+        markers.append(
+            blank(
+                store,
+                _MARKER,
+                header=header,
+                ns="gem_occ/labels",
+                id=int(s.id),
+                type=M["TEXT_VIEW_FACING"],
+                pose=_pose_at(store, (c[0], c[1], hi[2] + 0.3)),
+                scale=store.types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.3),
+                color=_color(store, 1.0, 1.0, 1.0, 1.0),
+                text=f"submap {s.id}: {s.num_gaussians} Gaussians",
+            )
+        )
+    if edges:
+        points = []
+        for e in edges:
+            a, b = centres.get(int(e.from_id)), centres.get(int(e.to_id))
+            if a is not None and b is not None:
+                door = _point(store, e.doorway)
+                points += [a, door, door, b]
+        markers.append(
+            blank(
+                store,
+                _MARKER,
+                header=header,
+                ns="gem_occ/edges",
+                id=0,
+                type=M["LINE_LIST"],
+                action=M["ADD"],
+                pose=_pose_at(store, (0.0, 0.0, 0.0)),
+                scale=store.types["geometry_msgs/msg/Vector3"](x=0.05, y=0.0, z=0.0),
+                color=_color(store, 1.0, 0.8, 0.1, 1.0),
+                points=points,
+            )
+        )
+    return store.types["visualization_msgs/msg/MarkerArray"](markers=markers)
+
+
+class OutputRecorder:
+    """Writes the map outputs of ``pipeline`` to one MCAP file at the node's publish rate in message time.
+
+    Args:
+        path: The MCAP file to create (must not exist).
+        pipeline: The replay's pipeline (its configuration gives ``publish_rate`` and ``map_frame``).
+
+    Use as a context manager; call :meth:`tick` with the timestamp of every message fed and :meth:`final`
+    after the pipeline drained.
+    """
+
+    def __init__(self, path: str | Path, pipeline: MappingPipeline) -> None:
+        self.pipeline = pipeline
+        self.frame_id = pipeline.config.map_frame
+        rate = pipeline.config.publish_rate
+        self.period_ns = round(NS_PER_S / rate) if rate > 0 else 0
+        self._bag = BagWriter(path, single_file=True)
+        self.store = self._bag.typestore
+        self._next: int | None = None
+        self._last_ns: int | None = None
+        self._version: int | None = None
+        self.published = 0
+
+    @property
+    def path(self) -> Path:
+        """The MCAP file."""
+        return self._bag.path
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return dict(self._bag.counts)
+
+    def __enter__(self) -> OutputRecorder:
+        self._bag.__enter__()
+        qos = qos_profile(reliable=True, transient_local=True, depth=1)  # the node's map output QoS
+        self._bag.add_topic(OCCUPIED_VOXELS_TOPIC, "sensor_msgs/msg/PointCloud2", qos=qos)
+        self._bag.add_topic(GRAPH_MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", qos=qos)
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._bag.__exit__(exc_type, exc, tb)
+
+    def tick(self, t_ns: int) -> None:
+        """Message time advanced to ``t_ns``: publish when a publish period has passed."""
+        self._last_ns = t_ns if self._last_ns is None else max(self._last_ns, t_ns)
+        if not self.period_ns:
+            return
+        if self._next is None:
+            self._next = t_ns + self.period_ns
+            return
+        if t_ns >= self._next:
+            self.publish(t_ns)
+            while self._next <= t_ns:
+                self._next += self.period_ns
+
+    def final(self) -> None:
+        """The end of the input (after the pipeline drained): publish the final map if it changed."""
+        if self._last_ns is not None:
+            self.publish(self._last_ns)
+
+    def publish(self, t_ns: int) -> bool:
+        """Integrate the queued frames and write the outputs at ``t_ns`` if the map changed; True if written."""
+        while self.pipeline.process_next(0.0):
+            pass
+        version = self.pipeline.map_version
+        if version == self._version:
+            return False
+        self._version = version
+        stamp_ns = self.pipeline.last_stamp_ns or t_ns
+        stamp = ma.ns_to_stamp(stamp_ns, self.store)
+        xyz, labels, p_occ = self.pipeline.occupied_voxels()
+        cloud = ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=self.frame_id, msg_type=self.store)
+        self._bag.write(OCCUPIED_VOXELS_TOPIC, t_ns, cloud)
+        submaps, edges, _active = self.pipeline.submap_graph()
+        markers = graph_markers(self.store, submaps, edges, stamp_ns=stamp_ns, frame_id=self.frame_id)
+        self._bag.write(GRAPH_MARKERS_TOPIC, t_ns, markers)
+        self.published += 1
+        return True
