@@ -1,4 +1,8 @@
-"""sensor_msgs/Image <-> numpy: zero-copy views where possible, row padding and byte order handled."""
+"""sensor_msgs/Image <-> numpy: zero-copy views where possible, row padding and byte order handled.
+
+The readers ``image_to_rgb``, ``image_to_depth`` and ``image_to_labels`` also take a sensor_msgs/CompressedImage
+(told apart by its fields: ``format`` and no ``encoding``) and hand it to ``msg_adapters.compressed``.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from msg_adapters._depth import metres_to_units, units_to_metres
 from msg_adapters._msg import as_uint8, bytes_field, guard, resolve
+from msg_adapters.compressed import compressed_to_depth, compressed_to_labels, compressed_to_rgb, is_compressed
 from msg_adapters.errors import AdapterError
 from msg_adapters.time import StampLike, header_for
 
@@ -119,8 +125,11 @@ def image_to_ndarray(msg: Any, *, copy: bool = False) -> np.ndarray:
 def image_to_rgb(msg: Any, *, copy: bool = False) -> np.ndarray:
     """Return a C-contiguous (H, W, 3) uint8 RGB image from rgb8, bgr8, rgba8, bgra8, mono8 or 8UC1.
 
-    Zero-copy (a view of ``msg.data``) for unpadded rgb8 unless ``copy``; every other case allocates.
+    A CompressedImage (JPEG or PNG) is decoded to RGB. Zero-copy (a view of ``msg.data``) for unpadded rgb8
+    unless ``copy``; every other case allocates.
     """
+    if is_compressed(msg):
+        return compressed_to_rgb(msg, copy=copy)
     arr, enc = _view(msg)
     if enc == "rgb8":
         return _contiguous(arr, copy=copy)
@@ -134,21 +143,23 @@ def image_to_rgb(msg: Any, *, copy: bool = False) -> np.ndarray:
 
 
 @guard("Image")
-def image_to_depth(msg: Any, *, units_per_metre: float = 1000.0, copy: bool = False) -> np.ndarray:
+def image_to_depth(msg: Any, *, depth_scale: float = 1000.0, copy: bool = False) -> np.ndarray:
     """Return a C-contiguous (H, W) float32 depth in metres; 0 and NaN (invalid) are preserved.
 
     Args:
-        msg: 16UC1 / mono16 (integer units, by default millimetres) or 32FC1 / 64FC1 (metres).
-        units_per_metre: Divisor for integer encodings.
+        msg: An Image, 16UC1 / mono16 (integer units, by default millimetres) or 32FC1 / 64FC1 (metres); or an
+            image_transport compressedDepth CompressedImage: a 12-byte ConfigHeader, then a 16-bit PNG holding
+            16UC1 units, or for 32FC1 quantized inverse depth, ``depth = depthParam[0] / (value - depthParam[1])``
+            with value 0 invalid (see ``msg_adapters.compressed``).
+        depth_scale: Units per metre of 16-bit depth (REP 118 millimetres: 1000).
         copy: Force an owned array (32FC1 in native order is otherwise a zero-copy view).
     """
+    if is_compressed(msg):
+        return compressed_to_depth(msg, depth_scale=depth_scale)
     arr, enc = _view(msg)
     arr = arr[:, :, 0]
     if enc in ("16UC1", "mono16"):
-        if not units_per_metre > 0:
-            raise AdapterError("units_per_metre", f"must be > 0, got {units_per_metre}")
-        # Division (not multiplication by 0.001) keeps whole metres exact: 1000 mm -> 1.0 m.
-        return np.divide(arr, np.float32(units_per_metre), dtype=np.float32)
+        return units_to_metres(arr, depth_scale)
     if enc in ("32FC1", "64FC1"):
         # astype copies only when the type or byte order differs; otherwise a view of msg.data.
         out = arr.astype(np.float32, copy=False)
@@ -158,7 +169,12 @@ def image_to_depth(msg: Any, *, units_per_metre: float = 1000.0, copy: bool = Fa
 
 @guard("Image")
 def image_to_labels(msg: Any, *, copy: bool = False) -> np.ndarray:
-    """Return a C-contiguous (H, W) uint8 label image from mono8 / 8UC1 (zero-copy when unpadded)."""
+    """Return a C-contiguous (H, W) uint8 label image from mono8 / 8UC1 (zero-copy when unpadded).
+
+    A CompressedImage must be a single-channel 8-bit PNG; a JPEG label image (lossy) is an AdapterError.
+    """
+    if is_compressed(msg):
+        return compressed_to_labels(msg, copy=copy)
     arr, enc = _view(msg)
     if enc not in ("mono8", "8UC1"):
         raise AdapterError("Image.encoding", f"{enc} is not a label image (expected mono8 or 8UC1)")
@@ -242,9 +258,5 @@ def depth_to_image(
         return ndarray_to_image(depth.astype(np.float32), enc, stamp=stamp, frame_id=frame_id, msg_type=msg_type)
     if enc != "16UC1":
         raise AdapterError("encoding", f"depth images are 32FC1 or 16UC1, got {enc}")
-    d = depth.astype(np.float64)
-    valid = np.isfinite(d) & (d > 0)
-    units = np.where(valid, np.rint(np.where(valid, d, 0.0) * units_per_metre), 0.0)
-    if units.max(initial=0.0) > 65535:
-        raise AdapterError("depth", f"{d[valid].max():.3f} m exceeds the 16UC1 range ({65535 / units_per_metre} m)")
-    return ndarray_to_image(units.astype(np.uint16), enc, stamp=stamp, frame_id=frame_id, msg_type=msg_type)
+    units = metres_to_units(depth, units_per_metre, field="units_per_metre")
+    return ndarray_to_image(units, enc, stamp=stamp, frame_id=frame_id, msg_type=msg_type)
