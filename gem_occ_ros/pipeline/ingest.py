@@ -2,6 +2,11 @@
 
 Messages are duck-typed (rclpy objects or rosbags-deserialized ones) and converted with ``msg_adapters``.
 Every input method only synchronizes, converts and hands the frames on; the worker integrates them.
+
+Colour and labels may be sensor_msgs/Image or CompressedImage, depth an Image or image_transport's
+compressedDepth (``msg_adapters`` tells them apart). The pose of a frame is, by ``pose_source``: a PoseStamped
+of the optical frame (topic); a nav_msgs/Odometry of a robot frame, composed with the TF from its
+``child_frame_id`` to the image's frame (odom); or a TF lookup map -> image frame (tf).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import numpy as np
 import msg_adapters as ma
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError, InputError
+from gem_occ_ros.label_map import apply_label_map, load_label_map
 from gem_occ_ros.pipeline.stats import Counters
 from gem_occ_ros.sync import CameraFrame, StampSynchronizer, SyncedGroup
 from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
@@ -67,6 +73,8 @@ class Ingest:
         self.last_pose: np.ndarray | None = None
         """T_map_cam of the newest synchronized frame (centre of the local publish scope)."""
         self.last_stamp_ns = 0
+        self.label_table: np.ndarray | None = load_label_map(nc.label_map) if nc.label_map else None
+        """The (256,) lookup of ``node.label_map`` applied to every semantic image, or None (labels as given)."""
 
     def add(self, camera: str, stream: str, msg: RosMessage) -> None:
         """A message of ``stream`` (one of :data:`gem_occ_ros.sync.STREAMS`) of ``camera``."""
@@ -138,20 +146,49 @@ class Ingest:
         c.drops[reason] += 1
         c.warn(reason, f"dropped a frame of {camera} ({reason}): {detail}")
 
+    def _check_map_frame(self, pose: RosMessage, what: str) -> None:
+        pose_frame = str(pose.header.frame_id).lstrip("/")
+        if pose_frame not in ("", self.config.map_frame):
+            raise InputError(
+                f"{what}: header.frame_id is {pose_frame!r}, expected the map frame {self.config.map_frame!r}"
+            )
+
+    def _odom_pose(self, frame: CameraFrame) -> np.ndarray:
+        """T_map_cam of an Odometry pose: T_map_child, then TF child -> the image's frame (static or at the stamp)."""
+        odom = frame.pose
+        self._check_map_frame(odom, "odometry")
+        T_map_child = ma.odometry_to_matrix(odom)
+        child = str(odom.child_frame_id).lstrip("/")
+        image_frame = frame.frame_id.lstrip("/")
+        if child in ("", image_frame):
+            return T_map_child
+        if not image_frame:
+            raise TransformError(
+                f"image has an empty header.frame_id: no camera frame to relate to the odometry's {child!r}"
+            )
+        try:
+            T_child_cam = self.tf.lookup(child, image_frame, frame.stamp_ns)
+        except TransformError as exc:
+            raise TransformError(
+                f"no TF from the odometry's child {child!r} to the image's {image_frame!r}: {exc}"
+            ) from exc
+        return T_map_child @ T_child_cam
+
     def _build(self, frame: CameraFrame) -> Observation:
+        nc = self.config.node
         rgb = ma.image_to_rgb(frame.image)
         K = ma.camera_info_to_K(frame.camera_info)
         if self.config.pose_source == "tf":
             T = frame.pose
+        elif self.config.pose_source == "odom":
+            T = self._odom_pose(frame)
         else:
-            pose_frame = str(frame.pose.header.frame_id).lstrip("/")
-            if pose_frame not in ("", self.config.map_frame):
-                raise InputError(
-                    f"pose: header.frame_id is {pose_frame!r}, expected the map frame {self.config.map_frame!r}"
-                )
+            self._check_map_frame(frame.pose, "pose")
             T = ma.pose_to_matrix(frame.pose)
-        depth = ma.image_to_depth(frame.depth) if frame.depth is not None else None
+        depth = ma.image_to_depth(frame.depth, depth_scale=nc.depth_scale) if frame.depth is not None else None
         sem = ma.image_to_labels(frame.semantic) if frame.semantic is not None else None
+        if sem is not None and self.label_table is not None:
+            sem = apply_label_map(sem, self.label_table)
         obs = Observation(
             stamp=frame.stamp_ns / NS_PER_S,
             rgb=rgb,
@@ -169,6 +206,8 @@ class Ingest:
             for f in g.frames:
                 try:
                     obs.append(self._build(f))
+                except TransformError as exc:  # pose_source odom: no TF from the odometry's child to the camera
+                    self._counters.drop("no_tf", f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s: {exc}")
                 except GemOccError as exc:
                     self._counters.drop("bad_message", f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s: {exc}")
             if not obs:
