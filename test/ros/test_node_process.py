@@ -78,12 +78,12 @@ def test_bad_parameter_stops_the_node_naming_it(start_node, write_params, tmp_pa
     p = start_node(bad, name="bad")
     assert p.proc.wait(timeout=60) == 2
     assert "node.queue_size" in p.output()
-    text = (tmp_path / "bad.yaml").read_text().replace("pose_source: topic", "pose_source: odom")
+    text = (tmp_path / "bad.yaml").read_text().replace("pose_source: topic", "pose_source: gps")
     text = text.replace("queue_size: 0", "queue_size: 4")
     (tmp_path / "bad2.yaml").write_text(text)
     p = start_node(tmp_path / "bad2.yaml", name="bad2")
     assert p.proc.wait(timeout=60) == 2
-    assert "pose_source: 'odom' is not one of topic, tf" in p.output()
+    assert "pose_source: 'gps' is not one of topic, odom, tf" in p.output()
 
 
 def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, client, write_params, tmp_path):
