@@ -1,9 +1,13 @@
 """The 2D occupancy grid of ``gem_occ/occupancy_grid``: the 3D map projected over a height band (no ROS here).
 
 Each grid cell is a column of the band ``[min_z, max_z]``, sampled as the dense box query samples the map
-(cubic cells of the grid's resolution, ``nz = ceil((max_z - min_z) / resolution)`` of them per column). The
-column's value follows the rule the box query uses to reduce a coarse cell from its sub-cells
-(``mapper.box_sample_resolution``), with the column as the coarse cell:
+(cubic cells of the grid's resolution, ``nz = ceil((max_z - min_z) / resolution)`` of them per column). A band
+cell is OCCUPIED when the box query says so or when it lies within half a cell (in x and y) of the centre of a
+Gaussian that is OCCUPIED at its own centre: a surface reads OCCUPIED only within about two centimetres (the
+Gaussians' width), so a table top or a wall half-way between two cell centres of a 5 cm grid is missed by the
+cell centres, never by its own Gaussians (obstacles grow by at most half a cell). The column's value follows
+the rule the box query uses to reduce a coarse cell from its sub-cells (``mapper.box_sample_resolution``),
+with the column as the coarse cell:
 
 - ``100`` (:data:`GRID_OCCUPIED`) if any band cell is OCCUPIED: one surface anywhere between the band's bottom
   and top blocks a robot of that height, however much of the column is seen free;
@@ -15,10 +19,10 @@ Why half and not every cell: the mapper records free space along sparse rays (ev
 in plain view still has cells no ray crossed, and near the floor most of them: a rule asking for every band
 cell reads a well-seen room all unknown. Half the band crossed by free rays means the column was observed
 over most of its height; a column seen through a few rays only (the edge of the view, the floor right under
-the camera) stays unknown, for the planner's ``allow_unknown`` to decide. Free is still the cautious
-answer: one OCCUPIED cell outweighs any number of free ones. What the rule cannot see is an obstacle that no
-ray ever reached, filling less than half of a column otherwise seen free. Choose a band the cameras observe:
-band cells above or below every camera's field of view count against free.
+the camera) stays unknown, for the planner's ``allow_unknown`` to decide. Where it matters the rule is
+cautious: one OCCUPIED cell outweighs any number of free ones. What it cannot see is an obstacle that no ray
+ever reached, filling less than half of a column otherwise seen free. Choose a band the cameras observe: band
+cells above or below every camera's field of view count against free.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED
 from gem_occ_ros.types import QueryResult
 
-__all__ = ["GRID_FREE", "GRID_OCCUPIED", "GRID_UNKNOWN", "BoxQuery", "Grid2D", "project_band"]
+__all__ = ["GRID_FREE", "GRID_OCCUPIED", "GRID_UNKNOWN", "BandMap", "Grid2D", "project_band"]
 
 GRID_OCCUPIED = 100
 """Grid value of a column whose band holds an obstacle (nav_msgs/OccupancyGrid's certain occupancy)."""
@@ -42,13 +46,21 @@ GRID_UNKNOWN = -1
 """Grid value of a column not observed enough to tell."""
 
 
-class BoxQuery(Protocol):
-    """Anything answering the dense box query: a ``Mapper``, or the pipeline's map behind its lock."""
+class BandMap(Protocol):
+    """The queries a projection asks of the map (a ``Mapper`` answers them)."""
+
+    def query(self, points: np.ndarray) -> QueryResult:
+        """State (and more) at (N, 3) map-frame points."""
+        ...
 
     def query_box(
         self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float
     ) -> tuple[tuple[int, int, int], QueryResult]:
-        """((nx, ny, nz), result) with cell (i, j, k) at bbox_min + (idx + 0.5) * resolution, flat (i*ny + j)*nz + k."""
+        """((nx, ny, nz), result): cell (i, j, k) at bbox_min + (idx + 0.5) * resolution, flat (i*ny + j)*nz + k."""
+        ...
+
+    def centres_in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """(N, 3) centres of the Gaussians inside [lo, hi)."""
         ...
 
 
@@ -93,8 +105,25 @@ class Grid2D:
         return np.meshgrid(x, y, indexing="xy")
 
 
+def _gaussian_columns(mapper: BandMap, bmin: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
+    """(nx, ny) bool: the columns within half a cell (in x and y) of an OCCUPIED Gaussian centre in the band."""
+    out = np.zeros(shape[:2], dtype=bool)
+    mu = mapper.centres_in_box(bmin, bmin + np.asarray(shape) * res)
+    if not len(mu):
+        return out
+    xy = mu[mapper.query(mu).state == STATE_OCCUPIED][:, :2] - bmin[:2]
+    # Half a cell either way: a surface whose Gaussians sit just across a column boundary (their support
+    # reaches over it) still blocks the column; obstacles grow by at most half a cell.
+    for dx in (-0.5 * res, 0.5 * res):
+        for dy in (-0.5 * res, 0.5 * res):
+            ij = np.floor((xy + np.array([dx, dy])) / res).astype(np.int64)
+            ok = np.all((ij >= 0) & (ij < shape[:2]), axis=1)
+            out[ij[ok, 0], ij[ok, 1]] = True
+    return out
+
+
 def project_band(
-    mapper: BoxQuery,
+    mapper: BandMap,
     *,
     lo_xy: tuple[float, float] | np.ndarray,
     hi_xy: tuple[float, float] | np.ndarray,
@@ -105,7 +134,7 @@ def project_band(
     """Project the map's band ``[min_z, max_z]`` over ``[lo_xy, hi_xy]`` onto a grid (rule in the module doc).
 
     Args:
-        mapper: The map to query (its ``query_box``).
+        mapper: The map (held still meanwhile: a Mapper under the pipeline's map lock).
         lo_xy: (x, y) lower-left corner of the grid (m, map frame): the origin of cell (0, 0).
         hi_xy: (x, y) upper-right corner; the grid has ``ceil((hi - lo) / resolution)`` cells per axis.
         min_z: Bottom of the band (m).
@@ -119,9 +148,12 @@ def project_band(
     hi = np.asarray(hi_xy, dtype=np.float64).reshape(2)
     if not max_z > min_z:
         raise InputError(f"max_z {max_z} must be above min_z {min_z}")
-    shape, r = mapper.query_box(np.array([lo[0], lo[1], min_z]), np.array([hi[0], hi[1], max_z]), float(resolution))
+    res = float(resolution)
+    bmin = np.array([lo[0], lo[1], min_z])
+    shape, r = mapper.query_box(bmin, np.array([hi[0], hi[1], max_z]), res)
     state = r.state.reshape(shape)  # (nx, ny, nz): flat index (i*ny + j)*nz + k
     occupied = (state == STATE_OCCUPIED).any(axis=2)
+    occupied |= _gaussian_columns(mapper, bmin, shape, res)
     # The box query's own reduction of a coarse cell: FREE when at least half its cells are.
     free = ~occupied & (2 * (state == STATE_FREE).sum(axis=2) >= shape[2])
     cols = np.full(occupied.shape, GRID_UNKNOWN, dtype=np.int8)
@@ -130,6 +162,6 @@ def project_band(
     return Grid2D(
         data=np.ascontiguousarray(cols.T),  # (ny, nx): row = y
         origin=(float(lo[0]), float(lo[1])),
-        resolution=float(resolution),
+        resolution=res,
         z=float(min_z),
     )

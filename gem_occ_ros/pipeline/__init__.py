@@ -11,8 +11,8 @@ when the queue is full) instead of dropping, and timeouts run in message time on
 bag twice gives the same map.
 
 The parts: :mod:`.ingest` (synchronization and conversion), :mod:`.worker` (the queue and integration),
-:mod:`.map_access` (the map behind its lock: queries, published cloud, graph, save / load / reset),
-:mod:`.stats` (counters), :mod:`.warm_up` (compiling the kernels before the first frame).
+:mod:`.map_access` (the map behind its lock: queries, published cloud, occupancy grid, graph,
+save / load / reset), :mod:`.stats` (counters), :mod:`.warm_up` (compiling the kernels before the first frame).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,6 +40,7 @@ from gem_occ_ros.types import QueryResult
 if TYPE_CHECKING:
     from gem_occ_ros.hierarchy.graph import SubmapNode
     from gem_occ_ros.mapper import Mapper
+    from gem_occ_ros.occupancy_grid import Grid2D
 
 __all__ = ["MappingPipeline", "PipelineStats", "RateLimitedLog"]
 
@@ -121,11 +122,13 @@ class MappingPipeline:
         self._ingest.add(camera, "camera_info", msg)
 
     def on_pose(self, camera: str, msg: RosMessage) -> None:
-        """PoseStamped of the optical frame of ``camera`` in the map frame (``pose_source: topic``)."""
+        """The pose of ``camera``: PoseStamped of its optical frame in the map frame (``pose_source: topic``), or
+        Odometry of the robot in the map frame (``pose_source: odom``; the camera's offset from /tf)."""
         self._ingest.add(camera, "pose", msg)
 
     def on_depth(self, camera: str, msg: RosMessage) -> None:
-        """Depth image (32FC1 m or 16UC1 mm) of ``camera``."""
+        """Depth of ``camera``: an Image (32FC1 m, 16UC1 in units of 1/``node.depth_scale`` m) or image_transport's
+        compressedDepth CompressedImage."""
         self._ingest.add(camera, "depth", msg)
 
     def on_semantic(self, camera: str, msg: RosMessage) -> None:
@@ -243,6 +246,14 @@ class MappingPipeline:
         """Occupied cells of the publish scope: centres (N, 3) float32, labels (N,) uint8, p_occ (N,) float32."""
         return self._map.occupied_voxels(self.last_pose)
 
+    def occupancy_grid(self) -> Grid2D | None:
+        """The grid of ``node.grid_scope`` around the newest camera (or of the whole map), None when off or empty.
+
+        The band ``node.grid_min_z`` .. ``grid_max_z`` projected: 100 obstacle, 0 free, -1 unknown
+        (:mod:`gem_occ_ros.occupancy_grid`).
+        """
+        return self._map.occupancy_grid(self.last_pose)
+
     def submaps(self) -> list[SubmapNode]:
         """Submaps of the hierarchy; without one, a single submap spanning the map."""
         return self.submap_graph()[0]
@@ -263,6 +274,24 @@ class MappingPipeline:
         """Empty the map and forget queued frames (counted as ``reset``)."""
         self.discard_queued("reset")
         self._map.reset()
+
+    # ------------------------------------------------------------------ settings
+    def update_settings(self, values: Mapping[str, object]) -> None:
+        """Change run-time settings by dotted name (``{"node.local_radius": 2.0}``) in the configuration the parts
+        share; the values are already checked as a whole (the node's parameter service does it).
+
+        The outputs read their settings without a lock, so the grid's band moves with its bottom below its top
+        at every step: the top first when the new band lies above the old one.
+        """
+        bottom = values.get("node.grid_min_z")
+        rises = isinstance(bottom, float) and bottom >= self.config.node.grid_max_z
+        last = "node.grid_min_z" if rises else "node.grid_max_z"
+        for name in sorted(values, key=lambda n: n == last):
+            *parents, leaf = name.split(".")
+            section: object = self.config
+            for p in parents:
+                section = getattr(section, p)
+            setattr(section, leaf, values[name])
 
     # ------------------------------------------------------------------ stats
     def stats(self) -> PipelineStats:

@@ -1,5 +1,5 @@
 """The map behind the pipeline's lock: integrating, queries as the node's services ask them, the published
-cloud's box, the building graph, and save / load / reset.
+cloud's box, the occupancy grid, the building graph, and save / load / reset.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
 from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.occupancy_grid import Grid2D, project_band
 from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
 from gem_occ_ros.types import Observation, ObservationGroup, QueryResult
 
@@ -49,6 +50,17 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
 
 def _no_voxels() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.float32)
+
+
+def _crop(lo: np.ndarray, hi: np.ndarray, centre: np.ndarray | None, ratio: float) -> Box:
+    """The box [lo, hi] (any number of axes) shrunk around ``centre`` (or its own centre) so that its cells
+    scale by ``ratio`` < 1, keeping the aspect ratio; a centre outside the box keeps the shrunk size there."""
+    c = centre if centre is not None else 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo) * ratio ** (1.0 / lo.size)
+    lo, hi = np.maximum(lo, c - half), np.minimum(hi, c + half)
+    if np.any(hi <= lo):
+        lo, hi = c - half, c + half
+    return lo, hi
 
 
 class MapAccess:
@@ -128,10 +140,10 @@ class MapAccess:
         frame_id = frame_id.lstrip("/")
         if frame_id in ("", self.config.map_frame):
             return points
-        if self.config.pose_source != "tf":
+        if self.config.pose_source not in ("tf", "odom"):
             raise InputError(
-                f"frame {frame_id!r} is not the map frame {self.config.map_frame!r}, and without pose_source: tf "
-                "the node keeps no TF buffer; send points in the map frame"
+                f"frame {frame_id!r} is not the map frame {self.config.map_frame!r}, and with pose_source: "
+                f"{self.config.pose_source} the node keeps no TF buffer; send points in the map frame"
             )
         with self._tf_lock:
             try:
@@ -222,12 +234,65 @@ class MapAccess:
             return None
         if cells > nc.max_publish_cells:
             # Crop around the camera (or the box centre) to the cell budget, keeping the aspect ratio.
-            c = centre if centre is not None else 0.5 * (lo + hi)
-            half = 0.5 * (hi - lo) * (nc.max_publish_cells / cells) ** (1.0 / 3.0)
-            lo, hi = np.maximum(lo, c - half), np.minimum(hi, c + half)
-            if np.any(hi <= lo):
-                lo, hi = c - half, c + half
+            lo, hi = _crop(lo, hi, centre, nc.max_publish_cells / cells)
         return lo, hi
+
+    def grid_box(self, camera: np.ndarray | None) -> Box | None:
+        """The 3D box of ``node.grid_scope`` (x, y of the grid, z of the band), or None (off, or nothing to show).
+
+        x and y snap outwards to multiples of ``node.grid_resolution``, so successive grids share one lattice;
+        beyond ``node.max_publish_cells`` band cells, x and y are cropped around the camera as the cloud's box is.
+
+        Args:
+            camera: T_map_cam of the newest frame (the centre of the ``local`` scope and of the crop), or None.
+        """
+        nc = self.config.node
+        if nc.grid_scope == "off":
+            return None
+        res = nc.grid_resolution
+        centre = None if camera is None else camera[:2, 3]
+        box = None
+        if nc.grid_scope == "map":
+            b = self.bounds()
+            if b is not None:
+                box = (b[0][:2] - res, b[1][:2] + res)  # a margin so the boundary cells are whole
+        if box is None and centre is not None:
+            r = nc.local_radius
+            box = (centre - r, centre + r)
+        if box is None:
+            return None
+
+        def band(lo: np.ndarray, hi: np.ndarray) -> Box:
+            lo, hi = np.floor(lo / res) * res, np.ceil(hi / res) * res
+            return np.array([lo[0], lo[1], nc.grid_min_z]), np.array([hi[0], hi[1], nc.grid_max_z])
+
+        lo3, hi3 = band(*box)
+        cells = self.box_cells(lo3, hi3, res)
+        if cells > nc.max_publish_cells:
+            lo3, hi3 = band(*_crop(lo3[:2], hi3[:2], centre, nc.max_publish_cells / cells))
+        return lo3, hi3
+
+    def occupancy_grid(self, camera: np.ndarray | None) -> Grid2D | None:
+        """The grid of ``node.grid_scope``: the band ``node.grid_min_z`` .. ``grid_max_z`` projected (see
+        :mod:`gem_occ_ros.occupancy_grid`), or None (off, or nothing to show).
+
+        Args:
+            camera: As for :meth:`grid_box`.
+        """
+        box = self.grid_box(camera)
+        if box is None:
+            return None
+        lo, hi = box
+        nc = self.config.node
+        with self.lock:
+            return project_band(
+                self._mapper,
+                lo_xy=lo[:2],
+                hi_xy=hi[:2],
+                min_z=nc.grid_min_z,
+                max_z=nc.grid_max_z,
+                resolution=nc.grid_resolution,
+            )
 
     def _submap_box(self) -> Box | None:
         submaps, _, active = self.submap_graph()

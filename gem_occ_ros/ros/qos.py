@@ -6,7 +6,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from gem_occ_ros.node_config import NodeConfig
 
-__all__ = ["input_qos", "map_output_qos", "tf_qos", "tf_static_qos"]
+__all__ = ["grid_qos", "input_qos", "map_output_qos", "tf_qos", "tf_static_qos"]
 
 
 def input_qos(cfg: NodeConfig) -> QoSProfile:
@@ -28,6 +28,14 @@ def map_output_qos() -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
+
+
+def grid_qos() -> QoSProfile:
+    """gem_occ/occupancy_grid as Nav2 reads a map (map_server's profile: reliable, transient local, depth 1).
+
+    The map outputs' profile: a costmap's static layer or RViz started later gets the last grid at once.
+    """
+    return map_output_qos()
 
 
 def tf_qos() -> QoSProfile:
