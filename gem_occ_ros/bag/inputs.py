@@ -141,7 +141,11 @@ def _found_cameras(topics: Mapping[str, TopicInfo], template: str) -> list[str]:
 
 
 def _no_image_message(path: str, topics: Mapping[str, TopicInfo], wanted: Iterable[str]) -> str:
-    images = {t: i for t, i in topics.items() if i.msgtype in ACCEPTED_TYPES["image"]}
+    images = {
+        t: i
+        for t, i in topics.items()
+        if i.msgtype in ACCEPTED_TYPES["image"] and not t.endswith("/compressedDepth")  # image_transport's depth
+    }
     expected = f"--image-topic expected {', '.join(sorted(wanted))} ({_types_text('image')})"
     if not images:
         return f"{path}: the bag has no image topic ({expected}); its topics: {_describe(topics)}"

@@ -1,10 +1,10 @@
 """The node's map outputs of a replay, as an MCAP for playback in Foxglove or RViz (``DIR/outputs.mcap``).
 
 While a replay runs, :class:`OutputRecorder` writes what ``gem_occ_node`` publishes (the voxel cloud, the
-submap graph markers, the occupancy grid) every ``1 / publish_rate`` seconds of message time, stamped with the
-newest frame, so playing the MCAP shows the map growing as the node would have published it. Before each
-publish the frames already queued are integrated (as the node's worker would have by then); the synchronizer
-is not flushed, so the map is the same with or without outputs.
+submap graph markers, the occupancy grid unless ``node.grid_scope`` is off) every ``1 / publish_rate``
+seconds of message time, stamped with the newest frame, so playing the MCAP shows the map growing as the
+node would have published it. Before each publish the frames already queued are integrated (as the node's
+worker would have by then); the synchronizer is not flushed, so the map is the same with or without outputs.
 """
 
 from __future__ import annotations
@@ -170,6 +170,8 @@ class OutputRecorder:
         qos = qos_profile(reliable=True, transient_local=True, depth=1)  # the node's map output QoS
         self._bag.add_topic(OCCUPIED_VOXELS_TOPIC, "sensor_msgs/msg/PointCloud2", qos=qos)
         self._bag.add_topic(GRAPH_MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", qos=qos)
+        if self.pipeline.config.node.grid_scope != "off":
+            self._bag.add_topic(OCCUPANCY_GRID_TOPIC, "nav_msgs/msg/OccupancyGrid", qos=qos)
         return self
 
     def __exit__(
@@ -211,5 +213,9 @@ class OutputRecorder:
         submaps, edges, _active = self.pipeline.submap_graph()
         markers = graph_markers(self.store, submaps, edges, stamp_ns=stamp_ns, frame_id=self.frame_id)
         self._bag.write(GRAPH_MARKERS_TOPIC, t_ns, markers)
+        grid = self.pipeline.occupancy_grid()
+        if grid is not None:
+            msg = ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=self.frame_id, msg_type=self.store)
+            self._bag.write(OCCUPANCY_GRID_TOPIC, t_ns, msg)
         self.published += 1
         return True
