@@ -22,12 +22,15 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
@@ -41,7 +44,7 @@ from gem_occ_ros.errors import ConfigError, GemOccError
 from gem_occ_ros.pipeline import MappingPipeline
 from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
-from gem_occ_ros.ros.params import declare_config
+from gem_occ_ros.ros.params import check_changes, declare_config
 
 if TYPE_CHECKING:
     from builtin_interfaces.msg import Time
@@ -159,8 +162,8 @@ class GemOccNode(Node):
             inputs.append("/tf, /tf_static")
         self.create_timer(_POLL_PERIOD, self._guard(lambda: self.pipeline.poll()), callback_group=self._inputs)
 
-        if cfg.publish_rate > 0:
-            self.create_timer(1.0 / cfg.publish_rate, self._guard(self.publish_map), callback_group=self._out_group)
+        self._publish_timer: Timer | None = None
+        self._set_publish_rate(cfg.publish_rate)
         self.create_timer(nc.diagnostics_period, self._guard(self.publish_diagnostics), callback_group=self._diag_group)
         if nc.autosave_period > 0:
             self.create_timer(nc.autosave_period, self._guard(self._autosave_tick), callback_group=self._out_group)
@@ -178,6 +181,10 @@ class GemOccNode(Node):
                 srv_type, f"gem_occ/{name}", service_callback(name, answer, log), callback_group=self._srv_group
             )
             services.append(srv.service_name)
+
+        # Run-time parameter changes (ros2 param set): checked before rclpy stores them, applied after.
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.get_logger().info(
             f"ready: {len(cfg.cameras)} camera(s), topics {'; '.join(inputs)} (pose from {cfg.pose_source}, "
@@ -219,6 +226,36 @@ class GemOccNode(Node):
     def _stamp(self) -> Time:
         ns = self.pipeline.last_stamp_ns
         return ma.ns_to_stamp(ns) if ns else self.get_clock().now().to_msg()
+
+    # -------------------------------------------------------------- parameters
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        try:
+            check_changes(self.config, parameters)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        changes = check_changes(self.config, parameters)
+        if not changes:
+            return
+        self.pipeline.update_settings(changes)
+        if "publish_rate" in changes:
+            self._set_publish_rate(self.config.publish_rate)
+        self.get_logger().info("parameters changed: " + ", ".join(f"{k} = {v!r}" for k, v in changes.items()))
+
+    def _set_publish_rate(self, rate: float) -> None:
+        """Run the publish timer at ``rate`` Hz; 0 stops it."""
+        if rate <= 0:
+            if self._publish_timer is not None:
+                self._publish_timer.cancel()
+        elif self._publish_timer is None:
+            self._publish_timer = self.create_timer(
+                1.0 / rate, self._guard(self.publish_map), callback_group=self._out_group
+            )
+        else:
+            self._publish_timer.timer_period_ns = round(1e9 / rate)
+            self._publish_timer.reset()
 
     # ----------------------------------------------------------------- outputs
     def publish_map(self, *, force: bool = False) -> None:
