@@ -240,6 +240,7 @@ class GemOccNode(Node):
         if not changes:
             return
         self.pipeline.update_settings(changes)
+        self._published_version = -1  # the next publish tick sends the outputs with the new settings
         if "publish_rate" in changes:
             self._set_publish_rate(self.config.publish_rate)
         self.get_logger().info("parameters changed: " + ", ".join(f"{k} = {v!r}" for k, v in changes.items()))
