@@ -10,13 +10,14 @@ import threading
 
 import numpy as np
 import pytest
+from grid_regions import regions, wall_rows_blocked
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.data.box_room import BoxRoom
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.mapper import Mapper
-from gem_occ_ros.occupancy_grid import GRID_FREE, GRID_OCCUPIED, GRID_UNKNOWN, Grid2D, project_band
+from gem_occ_ros.occupancy_grid import GRID_FREE, GRID_OCCUPIED, GRID_UNKNOWN, project_band
 from gem_occ_ros.pipeline.map_access import MapAccess
 from gem_occ_ros.tf_buffer import TransformBuffer
 from gem_occ_ros.types import QueryResult
@@ -36,32 +37,6 @@ def mapper() -> Mapper:
     return m
 
 
-def regions(g: Grid2D) -> dict[str, np.ndarray]:
-    """(ny, nx) masks of the grid by the room's geometry (margins keep one cell clear of each boundary)."""
-    X, Y = g.centres()
-    b0, b1 = np.array(ROOM.block_min), np.array(ROOM.block_max)
-    block = (b0[0] < X) & (b1[0] > X) & (b0[1] < Y) & (b1[1] > Y)
-    near_block = (b0[0] - 0.15 < X) & (b1[0] + 0.15 > X) & (b0[1] - 0.15 < Y) & (b1[1] + 0.15 > Y)
-    return {
-        "block": block,
-        "open": (X > 0.15) & (X < 4.85) & (Y > 0.15) & (Y < 3.85) & ~near_block,
-        "outside": (X < -0.1) | (X > 5.1) | (Y < -0.1) | (Y > 4.1),
-    }
-
-
-def wall_rows_blocked(g: Grid2D) -> float:
-    """Share of the lines across a wall (one per cell along it) holding a 100 within a cell of the wall."""
-    X, Y = g.centres()
-    hits = []
-    for axis, at, along in ((0, 0.0, (0.1, 3.9)), (0, 5.0, (0.1, 3.9)), (1, 0.0, (0.1, 4.9)), (1, 4.0, (0.1, 4.9))):
-        across, other = (X, Y) if axis == 0 else (Y, X)
-        near = (np.abs(across - at) < RES) & (other > along[0]) & (other < along[1])
-        lines = np.floor(other[near] / RES).astype(int)
-        blocked = g.data[near] == GRID_OCCUPIED
-        hits += [blocked[lines == k].any() for k in np.unique(lines)]
-    return float(np.mean(hits))
-
-
 def test_walls_and_the_block_in_the_band_are_obstacles_and_the_seen_floor_is_free(mapper):
     g = project_band(mapper, min_z=0.1, max_z=1.2, **AROUND)
     assert g.data.dtype == np.int8 and g.data.shape == (100, 120) and (g.width, g.height) == (120, 100)
@@ -71,9 +46,7 @@ def test_walls_and_the_block_in_the_band_are_obstacles_and_the_seen_floor_is_fre
     assert wall_rows_blocked(g) == 1.0
     assert (g.data[r["block"]] == GRID_OCCUPIED).all()
     # Free only where the room is open: never on a wall, the block or outside.
-    X, Y = g.centres()
-    inside = (X > 0.0) & (X < 5.0) & (Y > 0.0) & (Y < 4.0)
-    assert not (g.data[~inside | r["block"]] == GRID_FREE).any()
+    assert not (g.data[~r["inside"] | r["block"]] == GRID_FREE).any()
     assert not (g.data[r["open"]] == GRID_OCCUPIED).any()
     assert (g.data[r["open"]] == GRID_FREE).mean() > 0.35
     # Outside the room nothing is seen; under the camera's own path the floor never is.
@@ -100,9 +73,7 @@ def test_a_band_over_the_whole_height_sees_the_walls_and_less_floor(mapper):
     assert wall_rows_blocked(tall) == 1.0 and (tall.data[r["block"]] == GRID_OCCUPIED).all()
     # Cells no ray reached count against free: the taller band has fewer free columns, still only open ones.
     assert (tall.data == GRID_FREE).sum() < (low.data == GRID_FREE).sum()
-    X, Y = tall.centres()
-    inside = (X > 0.0) & (X < 5.0) & (Y > 0.0) & (Y < 4.0)
-    assert not (tall.data[~inside | r["block"]] == GRID_FREE).any()
+    assert not (tall.data[~r["inside"] | r["block"]] == GRID_FREE).any()
 
 
 class HandMadeMap:

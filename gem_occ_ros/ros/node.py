@@ -21,7 +21,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from builtin_interfaces.msg import Time
 
     from gem_occ_ros.mapper import Mapper
-from gem_occ_ros.ros.qos import input_qos, map_output_qos, tf_qos, tf_static_qos
+from gem_occ_ros.ros.qos import grid_qos, input_qos, map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
 from gem_occ_ros.sync import INPUT_ORDER
 
@@ -127,6 +127,8 @@ class GemOccNode(Node):
         self.cloud_pub = self.create_publisher(PointCloud2, "gem_occ/occupied_voxels", out_qos)
         self.graph_pub = self.create_publisher(SubmapGraph, "gem_occ/submap_graph", out_qos)
         self.markers_pub = self.create_publisher(MarkerArray, "gem_occ/submap_graph_markers", out_qos)
+        # Created whatever node.grid_scope says: a scope switched on at run time publishes on it.
+        self.grid_pub = self.create_publisher(OccupancyGrid, "gem_occ/occupancy_grid", grid_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
         self._stop = threading.Event()
@@ -260,7 +262,8 @@ class GemOccNode(Node):
 
     # ----------------------------------------------------------------- outputs
     def publish_map(self, *, force: bool = False) -> None:
-        """Publish occupied voxels, the submap graph and its markers when the map or the camera changed."""
+        """Publish occupied voxels, the occupancy grid (unless ``node.grid_scope`` is off), the submap graph and
+        its markers when the map or the camera changed."""
         version, pose = self.pipeline.map_version, self.pipeline.last_pose
         moved = pose is not None and (
             self._published_pose is None or np.linalg.norm(pose[:3, 3] - self._published_pose[:3, 3]) > 0.25
@@ -272,6 +275,10 @@ class GemOccNode(Node):
         cfg, stamp = self.config, self._stamp()
         xyz, labels, p_occ = self.pipeline.occupied_voxels()
         self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
+        grid = self.pipeline.occupancy_grid()
+        if grid is not None:
+            stamp_ns = ma.stamp_to_ns(stamp)
+            self.grid_pub.publish(ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=cfg.map_frame))
         submaps, edges, active = self.pipeline.submap_graph()
         graph = submap_graph_msg(submaps, edges, active=active, frame_id=cfg.map_frame, stamp=stamp)
         self.graph_pub.publish(graph)
