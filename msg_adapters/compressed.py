@@ -51,6 +51,12 @@ JPEG_QUALITY = 90
 PNG_LEVEL = 3
 """zlib level of the PNGs written here: image_transport's default png_level, fast and still lossless."""
 
+_PIL_BLOCKS = 4
+"""Freed image blocks Pillow keeps for reuse (none by default). Without them every decode maps fresh pages: a
+640x480 JPEG stream decodes in ~3.7 ms a frame instead of ~1.5 ms. Raised, never lowered, at import."""
+if PILImage.core.get_blocks_max() < _PIL_BLOCKS:
+    PILImage.core.set_blocks_max(_PIL_BLOCKS)
+
 _CONFIG_HEADER = struct.Struct("<iff")  # ConfigHeader: int32 format, float32 depthParam[2]
 COMPRESSED_DEPTH_HEADER_SIZE = _CONFIG_HEADER.size
 """Bytes of image_transport's compressedDepth ConfigHeader before the PNG (12)."""
