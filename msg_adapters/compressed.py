@@ -53,7 +53,7 @@ PNG_LEVEL = 3
 
 _PIL_BLOCKS = 4
 """Freed image blocks Pillow keeps for reuse (none by default). Without them every decode maps fresh pages: a
-640x480 JPEG stream decodes in ~3.7 ms a frame instead of ~1.5 ms. Raised, never lowered, at import."""
+640x480 JPEG stream decodes in ~4-5 ms a frame instead of ~1.5-2 ms. Raised, never lowered, at import."""
 if PILImage.core.get_blocks_max() < _PIL_BLOCKS:
     PILImage.core.set_blocks_max(_PIL_BLOCKS)
 
