@@ -52,7 +52,7 @@ def test_descriptors_carry_ranges_and_choices():
     assert d.read_only and d.integer_range[0].from_value == 1 and d.integer_range[0].to_value == 1000
     d = descriptor_for(specs["publish_rate"])
     assert d.floating_point_range[0].to_value == 100.0
-    assert "topic, tf" in descriptor_for(specs["pose_source"]).additional_constraints
+    assert "topic, odom, tf" in descriptor_for(specs["pose_source"]).additional_constraints
     assert descriptor_for(specs["cameras"]).type == 9  # STRING_ARRAY
 
 
