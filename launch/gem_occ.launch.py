@@ -19,13 +19,13 @@ from __future__ import annotations
 import os
 
 from ament_index_python.packages import get_package_share_directory
+from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from gem_occ_ros.config import NODE_NAME
 from gem_occ_ros.node_config import DEPTH_TRANSPORTS, IMAGE_TRANSPORTS
-from launch import LaunchContext, LaunchDescription
 
 PACKAGE = "gem_occ_ros"
 EXECUTABLE = "gem_occ_node"
