@@ -1,4 +1,5 @@
-"""gem_occ_ros.occupancy_grid and the pipeline's grid: a real Mapper fed the analytic box room, and hand-made maps.
+"""gem_occ_ros.occupancy_grid (the projection) and the pipeline's grid: a real Mapper fed the analytic box room, and
+hand-made maps (the live node's grid: test/ros/test_occupancy_grid.py).
 
 The room is [0, 5] x [0, 4] x [0, 2.6] with a furniture block [3.4, 4.4] x [0.6, 1.6] x [0, 0.8]; the camera
 circles (1.9, 2.0) at 1.3 m looking outwards and down, so the floor right around its path is never seen.
