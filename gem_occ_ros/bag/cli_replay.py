@@ -238,8 +238,10 @@ def main(args: argparse.Namespace) -> int:
     if report.error:
         raise DataError(f"{report.error}; the map of the {report.frames} frame(s) before it was written")
     if report.frames == 0:
-        raise DataError(
-            f"{args.input}: no frame was integrated (drops: {report.drops or 'none'}); "
-            "check the camera names and topic flags"
+        hint = (
+            "check --map-frame and the TF topics (the warnings above name the frames TF knows)"
+            if "no_tf" in report.drops
+            else "check the camera names and topic flags"
         )
+        raise DataError(f"{args.input}: no frame was integrated (drops: {report.drops or 'none'}); {hint}")
     return 0

@@ -139,7 +139,7 @@ def test_compressed_colour_and_odometry_on_literal_topics_give_the_raw_map(tmp_p
     assert _same_map(out / "map.gemocc", raw_map)
 
 
-def test_map_frame_world_with_a_tf_chain(tmp_path, raw_map):
+def test_map_frame_world_with_a_tf_chain(tmp_path, raw_map, capsys):
     bag = _write(tmp_path / "bag", _frames(), layout="tf")
     out = tmp_path / "r"
     args = ["replay", str(bag), "--out", str(out), "--no-progress", *LITERAL_FLAGS, "--pose-source", "tf"]
@@ -151,6 +151,9 @@ def test_map_frame_world_with_a_tf_chain(tmp_path, raw_map):
     assert (states == ref).mean() > 0.99 and (ref == 2).any()
     # In the default map frame "map" no transform exists: nothing integrates, and the command says so.
     assert cli([*args, "--no-outputs"]) == 2
+    err = capsys.readouterr().err
+    assert "frame 'map' is unknown (known frames: base_link, camera_color_optical_frame, world)" in err
+    assert "check --map-frame" in err
 
 
 def test_tf_topic_flags_route_renamed_tf_topics(tmp_path):
