@@ -275,14 +275,15 @@ class GemOccNode(Node):
         cfg, stamp = self.config, self._stamp()
         xyz, labels, p_occ = self.pipeline.occupied_voxels()
         self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
-        grid = self.pipeline.occupancy_grid()
-        if grid is not None:
-            stamp_ns = ma.stamp_to_ns(stamp)
-            self.grid_pub.publish(ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=cfg.map_frame))
         submaps, edges, active = self.pipeline.submap_graph()
         graph = submap_graph_msg(submaps, edges, active=active, frame_id=cfg.map_frame, stamp=stamp)
         self.graph_pub.publish(graph)
         self.markers_pub.publish(graph_markers(graph))
+        # Last: a grid the box query refuses (a band too large to sample) holds back none of the others.
+        grid = self.pipeline.occupancy_grid()
+        if grid is not None:
+            stamp_ns = ma.stamp_to_ns(stamp)
+            self.grid_pub.publish(ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=cfg.map_frame))
 
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics from the pipeline counters."""
