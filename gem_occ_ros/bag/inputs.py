@@ -25,7 +25,6 @@ __all__ = [
     "ODOMETRY",
     "POSE_SOURCE_OF_TYPE",
     "POSE_STAMPED",
-    "TF_MESSAGE",
     "InputPlan",
     "check_literals",
     "flag_of",
@@ -37,7 +36,6 @@ IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 ACCEPTED_TYPES: dict[str, tuple[str, ...]] = {
     "image": (IMAGE, COMPRESSED_IMAGE),
