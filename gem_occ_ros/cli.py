@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("gem_occ_ros.data.cli_sim", "Write a synthetic HIOcc sequence"),
     "convert": ("gem_occ_ros.data.cli_convert", "Convert real RGB-D data (7-Scenes, Replica, Occ-ScanNet) to HIOcc"),
     "to-bag": ("gem_occ_ros.bag.cli_to_bag", "HIOcc sequence -> rosbag2 (mcap or sqlite3)"),
+    "realsense-bag": ("gem_occ_ros.bag.cli_realsense", "Posed RGB-D frames -> a RealSense-style rosbag2"),
     "replay": ("gem_occ_ros.bag.cli_replay", "Run the node's pipeline offline on a bag or sequence"),
     "play": ("gem_occ_ros.bag.cli_play", "Publish a bag into the live ROS 2 graph"),
     "train": ("gem_occ_ros.predictor.cli_train", "Train the local predictor on HIOcc sequences"),

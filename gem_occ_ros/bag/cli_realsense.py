@@ -1,4 +1,4 @@
-"""``python -m gem_occ_ros.bag.cli_realsense SRC OUT``: 7-Scenes / 3DMatch frames -> a RealSense-style rosbag2.
+"""``gem-occ realsense-bag SRC OUT``: 7-Scenes / 3DMatch frames -> a RealSense-style rosbag2.
 
 The bag holds JPEG CompressedImage colour, 16UC1 millimetre depth, camera_info and the pose only as a TF chain
 ``world -> base_link -> camera_color_optical_frame`` (see :mod:`gem_occ_ros.bag.realsense`).
@@ -7,11 +7,7 @@ The bag holds JPEG CompressedImage colour, 16UC1 millimetre depth, camera_info a
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from collections.abc import Sequence
-
-from gem_occ_ros.errors import GemOccError
 
 __all__ = ["add_arguments", "main"]
 
@@ -40,18 +36,3 @@ def main(args: argparse.Namespace) -> int:
         f"in {time.perf_counter() - t0:.1f} s; topics: {topics}"
     )
     return 0
-
-
-def _run(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gem_occ_ros.bag.cli_realsense", description=__doc__)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return main(args)
-    except GemOccError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(_run())

@@ -61,7 +61,9 @@ def run_network(
     h, w = rgb.shape[:2]
     nw, nh = net_size
     with torch.inference_mode():
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).unsqueeze(0).float()
+        # torch shares numpy's memory and warns on a read-only array (a decoded CompressedImage is one): copy those.
+        src = np.ascontiguousarray(rgb) if rgb.flags.writeable else np.array(rgb)
+        x = torch.from_numpy(src).permute(2, 0, 1).unsqueeze(0).float()
         if (h, w) != (nh, nw):
             x = F.interpolate(x, size=(nh, nw), mode="bilinear", align_corners=False, antialias=True)
         if channels_last:

@@ -150,8 +150,7 @@ class GemOccNode(Node):
                 self._subscribe(msg_type, f"{cam}/{suffix}", qos, cam, handlers[stream])
                 for stream, suffix, msg_type in topics
             ]
-            base = subs[0].topic_name[: -len(topics[0][1]) - 1]
-            inputs.append(f"{base}/{{{','.join(suffix for _, suffix, _ in topics)}}}")
+            inputs.append(", ".join(sub.topic_name for sub in subs))
         if cfg.pose_source in ("tf", "odom"):  # odom: TF relates the odometry's child frame to the camera
             self.create_subscription(
                 TFMessage, "/tf", self._guard(lambda m: self.pipeline.on_tf(m, static=False)), tf_qos(),

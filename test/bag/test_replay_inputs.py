@@ -23,8 +23,6 @@ from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.mapper import load_map
 from gem_occ_ros.types import Observation
 
-NAV2_BAG = Path(__file__).resolve().parents[3] / "shared/realdata/evo_testdata/test/data/nav2_turtlebot.mcap"
-
 # A RealSense-style layout (realsense2_camera names, colour through image_transport's compressed plugin).
 COLOR = "/camera/color/image_raw/compressed"
 INFO = "/camera/color/camera_info"
@@ -218,9 +216,11 @@ def test_missing_pose_topic_with_tf_in_the_bag_hints_at_pose_source_tf(tmp_path,
     assert "--pose-topic expected /camera/pose" in err and "--pose-source tf --map-frame FRAME" in err
 
 
-@pytest.mark.skipif(not NAV2_BAG.is_file(), reason="evo's nav2_turtlebot.mcap is not in ../shared/realdata")
-def test_nav2_turtlebot_recording_has_no_image_topic(tmp_path, capsys):
-    assert cli(["replay", str(NAV2_BAG), "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+def test_nav2_turtlebot_recording_has_no_image_topic(realdata, tmp_path, capsys):
+    bag = realdata / "evo_testdata/test/data/nav2_turtlebot.mcap"
+    if not bag.is_file():
+        pytest.skip(f"evo's Nav2 TurtleBot recording {bag} is absent")
+    assert cli(["replay", str(bag), "--out", str(tmp_path / "r"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "the bag has no image topic" in err and "Traceback" not in err and err.count("\n") == 1
     for topic, msgtype in (("/odom", "nav_msgs/msg/Odometry"), ("/tf", "tf2_msgs/msg/TFMessage")):
