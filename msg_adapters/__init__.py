@@ -32,6 +32,7 @@ from msg_adapters.image import (
     image_to_rgb,
     ndarray_to_image,
 )
+from msg_adapters.markers import graph_markers
 from msg_adapters.occupancy_grid import occupancy_grid_msg, occupancy_grid_to_array
 from msg_adapters.pointcloud import (
     DATATYPES,
@@ -72,6 +73,7 @@ __all__ = [
     "camera_info_to_intrinsics",
     "depth_to_compressed_depth",
     "depth_to_image",
+    "graph_markers",
     "image_to_depth",
     "image_to_labels",
     "image_to_ndarray",

@@ -9,18 +9,11 @@ worker would have by then); the synchronizer is not flushed, so the map is the s
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
-
-import numpy as np
-from rosbags.typesys.store import Typestore
 
 import msg_adapters as ma
-from gem_occ_ros.bag.blank import blank
 from gem_occ_ros.bag.writer import BagWriter, qos_profile
-from gem_occ_ros.hierarchy.graph import GraphEdge, SubmapNode
 from gem_occ_ros.pipeline import MappingPipeline
 from gem_occ_ros.units import NS_PER_S
 
@@ -30,7 +23,6 @@ __all__ = [
     "OCCUPIED_VOXELS_TOPIC",
     "OUTPUTS_FILE",
     "OutputRecorder",
-    "graph_markers",
 ]
 
 OCCUPIED_VOXELS_TOPIC = "/gem_occ/occupied_voxels"
@@ -38,98 +30,6 @@ GRAPH_MARKERS_TOPIC = "/gem_occ/submap_graph_markers"
 OCCUPANCY_GRID_TOPIC = "/gem_occ/occupancy_grid"
 OUTPUTS_FILE = "outputs.mcap"
 """File name of the outputs in a replay's ``--out`` folder."""
-
-_MARKER = "visualization_msgs/msg/Marker"
-
-
-Vec3 = Sequence[float] | np.ndarray
-
-
-def _point(store: Typestore, v: Vec3) -> Any:
-    return store.types["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-
-def _pose_at(store: Typestore, v: Vec3) -> Any:
-    return blank(
-        store,
-        "geometry_msgs/msg/Pose",
-        position=_point(store, v),
-        orientation=blank(store, "geometry_msgs/msg/Quaternion", w=1.0),
-    )
-
-
-def _color(store: Typestore, r: float, g: float, b: float, a: float) -> Any:
-    return store.types["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a)
-
-
-def graph_markers(
-    store: Typestore, submaps: Sequence[SubmapNode], edges: Sequence[GraphEdge], *, stamp_ns: int, frame_id: str
-) -> Any:
-    """``gem_occ/submap_graph_markers`` as a rosbags MarkerArray, drawn as the node draws it.
-
-    DELETEALL first, a box per submap (the active one brighter), a label over it, and lines through the
-    doorways of the edges.
-    """
-    M = {name: int(value) for name, _type, value in store.fielddefs[_MARKER][0]}  # the Marker constants
-    header = ma.make_header(ma.ns_to_stamp(stamp_ns, store), frame_id, msg_type=store)
-    markers = [blank(store, _MARKER, header=header, ns="gem_occ", action=M["DELETEALL"])]
-    centres: dict[int, Any] = {}
-    for s in submaps:
-        lo, hi = np.asarray(s.bounds_min, dtype=np.float64), np.asarray(s.bounds_max, dtype=np.float64)
-        c = 0.5 * (lo + hi)
-        centres[int(s.id)] = _point(store, c)
-        size = np.maximum(hi - lo, 0.01)
-        markers.append(
-            blank(
-                store,
-                _MARKER,
-                header=header,
-                ns="gem_occ/submaps",
-                id=int(s.id),
-                type=M["CUBE"],
-                action=M["ADD"],
-                pose=_pose_at(store, c),
-                scale=store.types["geometry_msgs/msg/Vector3"](x=float(size[0]), y=float(size[1]), z=float(size[2])),
-                color=_color(store, 0.2, 0.6, 1.0, 0.35 if s.active else 0.12),
-            )
-        )
-        markers.append(
-            blank(
-                store,
-                _MARKER,
-                header=header,
-                ns="gem_occ/labels",
-                id=int(s.id),
-                type=M["TEXT_VIEW_FACING"],
-                pose=_pose_at(store, (c[0], c[1], hi[2] + 0.3)),
-                scale=store.types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.3),
-                color=_color(store, 1.0, 1.0, 1.0, 1.0),
-                text=f"submap {s.id}: {s.num_gaussians} Gaussians",
-            )
-        )
-    if edges:
-        points = []
-        for e in edges:
-            a, b = centres.get(int(e.from_id)), centres.get(int(e.to_id))
-            if a is not None and b is not None:
-                door = _point(store, e.doorway)
-                points += [a, door, door, b]
-        markers.append(
-            blank(
-                store,
-                _MARKER,
-                header=header,
-                ns="gem_occ/edges",
-                id=0,
-                type=M["LINE_LIST"],
-                action=M["ADD"],
-                pose=_pose_at(store, (0.0, 0.0, 0.0)),
-                scale=store.types["geometry_msgs/msg/Vector3"](x=0.05, y=0.0, z=0.0),
-                color=_color(store, 1.0, 0.8, 0.1, 1.0),
-                points=points,
-            )
-        )
-    return store.types["visualization_msgs/msg/MarkerArray"](markers=markers)
 
 
 class OutputRecorder:
@@ -211,7 +111,7 @@ class OutputRecorder:
         cloud = ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=self.frame_id, msg_type=self.store)
         self._bag.write(OCCUPIED_VOXELS_TOPIC, t_ns, cloud)
         submaps, edges, _active = self.pipeline.submap_graph()
-        markers = graph_markers(self.store, submaps, edges, stamp_ns=stamp_ns, frame_id=self.frame_id)
+        markers = ma.graph_markers(submaps, edges, stamp=stamp, frame_id=self.frame_id, msg_type=self.store)
         self._bag.write(GRAPH_MARKERS_TOPIC, t_ns, markers)
         grid = self.pipeline.occupancy_grid()
         if grid is not None:

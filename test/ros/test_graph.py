@@ -7,6 +7,7 @@ from graph_sample import sample_graph
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
+import msg_adapters as ma
 from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 
@@ -58,3 +59,11 @@ def test_marker_array_of_a_building_graph_is_well_formed():
     assert len(lines[0].points) == 4 * 2
     assert all(t.text for t in texts)
     assert serialize_message(graph_markers(_msg(sample_graph())))
+
+
+def test_markers_of_the_graph_message_are_those_of_the_building_graph():
+    g = sample_graph()
+    msg = _msg(g)
+    direct = ma.graph_markers(g.nodes, g.edges, stamp=msg.header.stamp, frame_id="map")
+    assert graph_markers(msg) == direct
+    assert all(m.header == msg.header for m in direct.markers)
