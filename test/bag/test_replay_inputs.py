@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bag_synth import make_frames
+from blank_msgs import blank
 
 import msg_adapters as ma
-from gem_occ_ros.bag.blank import blank
 from gem_occ_ros.bag.frames import R_BASE_OPTICAL
 from gem_occ_ros.bag.outputs import GRAPH_MARKERS_TOPIC, OCCUPANCY_GRID_TOPIC, OCCUPIED_VOXELS_TOPIC
 from gem_occ_ros.bag.reader import BagReader
