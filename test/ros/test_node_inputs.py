@@ -106,7 +106,9 @@ def test_live_node_maps_compressed_colour(start_node, client, write_params, tmp_
         node__image_transport=["compressed"],
     )
     node, pubs = start_and_wait(start_node, client, params, {"camera/image/compressed": CompressedImage})
-    assert "topics /camera/{image/compressed,camera_info,depth,semantic,pose}" in node.output()
+    assert "topics /camera/image/compressed, /camera/camera_info, /camera/depth, /camera/semantic, /camera/pose (" in (
+        node.output()
+    )
     assert client.pubs[("camera", "image")].get_subscription_count() == 0  # the raw topic is not read
     for i in range(N):
         obs = ROOM.observation(i, N)
@@ -145,7 +147,11 @@ def test_live_node_maps_odometry_poses_and_compressed_depth(start_node, client, 
         {"camera/depth/compressedDepth": CompressedImage, "camera/odom": Odometry},
         extra=["-r", "camera/pose:=camera/odom"],
     )
-    assert "topics /camera/{image,camera_info,depth/compressedDepth,semantic,pose}; /tf, /tf_static" in node.output()
+    # The ready line names each input as resolved, remaps included.
+    assert (
+        "topics /camera/image, /camera/camera_info, /camera/depth/compressedDepth, /camera/semantic, /camera/odom; "
+        "/tf, /tf_static"
+    ) in node.output()
     client.publish_tf([("base_link", "camera_optical", 0.0, T_BASE_CAM)], static=True)
     time.sleep(0.3)
     for i in range(N):

@@ -99,7 +99,10 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     node = start_node(params)
     client.wait_for_node()
     # The topics appear once the node has warmed up and can read them: what is sent from then on is mapped.
-    assert "ready: 1 camera(s), topics /camera/{image,camera_info,depth,semantic,pose}" in node.output()
+    assert (
+        "ready: 1 camera(s), topics /camera/image, /camera/camera_info, /camera/depth, /camera/semantic, /camera/pose ("
+        in node.output()
+    )
     publish_sequence(client)
     wait_integrated(client)
 
