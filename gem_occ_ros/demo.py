@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -24,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gem_occ_ros.errors import DataError
-from gem_occ_ros.ros.environment import local_ros_environment
+from gem_occ_ros.ros.environment import local_ros_environment, use_local_transport
 
 if TYPE_CHECKING:
     from gem_occ_ros.mapper import Mapper
@@ -128,10 +127,7 @@ def _sample_points(gt: Any, n: int, rng: np.random.Generator) -> tuple[np.ndarra
 def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     """Run every step; returns the summary (also written to ``out/summary.json``)."""
     env = local_ros_environment()
-    os.environ.update(
-        {k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DOMAIN_ID")}
-    )
-    os.environ.setdefault("RMW_IMPLEMENTATION", env["RMW_IMPLEMENTATION"])
+    domain_id = use_local_transport(env)
 
     from gem_occ_ros.bag.convert import write_observations
     from gem_occ_ros.bag.metrics import map_metrics
@@ -204,7 +200,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from gem_occ_ros.ros.client import GemOccClient
 
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
+    rclpy.init(context=ctx, domain_id=domain_id)
     client = None
     try:
         client = GemOccClient(cameras, context=ctx)

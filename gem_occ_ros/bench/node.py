@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -23,7 +22,7 @@ import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError
-from gem_occ_ros.ros.environment import local_ros_environment
+from gem_occ_ros.ros.environment import local_ros_environment, use_local_transport
 
 __all__ = ["add_arguments", "main", "run"]
 
@@ -52,7 +51,7 @@ def _node_command() -> list[str]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the benchmark; returns the results (see the keys of the table)."""
     env = local_ros_environment()
-    os.environ.update(env)
+    domain_id = use_local_transport(env)
     import rclpy
 
     from gem_occ_ros.data.box_room import BoxRoom
@@ -84,7 +83,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 cwd=tmp,
             )
         ctx = rclpy.context.Context()
-        rclpy.init(context=ctx)
+        rclpy.init(context=ctx, domain_id=domain_id)
         client = None
         try:
             client = GemOccClient(context=ctx)

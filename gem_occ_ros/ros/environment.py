@@ -12,7 +12,7 @@ from pathlib import Path
 
 from gem_occ_ros.errors import DataError
 
-__all__ = ["DOMAIN_ENV", "fastdds_profile", "local_ros_environment"]
+__all__ = ["DOMAIN_ENV", "fastdds_profile", "local_ros_environment", "use_local_transport"]
 
 DOMAIN_ENV = "GEM_OCC_DOMAIN_ID"
 """Set it to choose the domain id of a demo or node bench; otherwise one is derived from the process id."""
@@ -53,3 +53,14 @@ def local_ros_environment(domain_id: int | None = None) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_REPO), env.get("PYTHONPATH", "")) if p)
     return env
+
+
+def use_local_transport(env: dict[str, str]) -> int:
+    """Make this process's own ROS 2 participants localhost-only as in ``env``; returns ``env``'s domain id.
+
+    The domain id is not written into ``os.environ``: the caller passes it to ``rclpy.init(domain_id=...)``, so
+    a process that runs several commands (a test session) keeps its own domain for everything else.
+    """
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
+        os.environ[key] = env[key]
+    return int(env["ROS_DOMAIN_ID"])

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from gem_occ_ros.errors import DataError
-from gem_occ_ros.ros.environment import DOMAIN_ENV, fastdds_profile, local_ros_environment
+from gem_occ_ros.ros.environment import DOMAIN_ENV, fastdds_profile, local_ros_environment, use_local_transport
 
 
 def test_inherited_domain_and_discovery_range_are_overridden(monkeypatch):
@@ -29,3 +31,14 @@ def test_a_bad_domain_is_named(monkeypatch, value):
     monkeypatch.setenv(DOMAIN_ENV, value)
     with pytest.raises(DataError, match="domain"):
         local_ros_environment()
+
+
+def test_using_the_local_transport_keeps_this_process_domain(monkeypatch):
+    # A test session runs `gem-occ bench node` in-process: its domain must not leak into the session's own nodes.
+    monkeypatch.setenv("ROS_DOMAIN_ID", "42")
+    monkeypatch.delenv(DOMAIN_ENV, raising=False)
+    env = local_ros_environment()
+    domain = use_local_transport(env)
+    assert domain == int(env["ROS_DOMAIN_ID"]) != 42
+    assert os.environ["ROS_DOMAIN_ID"] == "42"
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
