@@ -115,3 +115,7 @@ gem_occ:
       autosave_period: 0.0         # s; 0 = never
       autosave_on_shutdown: false
       autosave_path: autosave.gemocc   # relative to map_dir
+      autosave_keep: 3             # snapshots kept (autosave_path, .1, .2 ...)
+      resume: false                # at start, load the newest valid snapshot
+      max_pose_speed: 10.0         # m/s; a faster pose jump is rejected (0 = no check)
+      stamp_backwards: reject      # reject | reset (clear the map and TF history) for a frame older than the newest

@@ -133,6 +133,26 @@ class NodeConfig(ConfigSection):
     autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
     autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
     autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")
+    autosave_keep: int = param(
+        3, "Snapshots kept: autosave_path is the newest, <autosave_path>.1 .. .<keep-1> the older ones", min=1, max=100
+    )
+    resume: bool = param(
+        False,
+        "At start, load the newest valid snapshot (autosave_path, then its older ones) from map_dir; a corrupt or "
+        "truncated one is skipped with a message",
+    )
+    # --- input checks
+    max_pose_speed: float = param(
+        10.0,
+        "A pose that moves faster than this (m/s) from the previous frame is rejected (counted); 0 = no check",
+        min=0.0,
+    )
+    stamp_backwards: str = param(
+        "reject",
+        "A frame older than the newest integrated one: reject drops it (counted); reset clears the map and the TF "
+        "history first (a restarted bag or simulation)",
+        choices=("reject", "reset"),
+    )
 
     def validate(self, *, prefix: str = "") -> None:
         if not self.autosave_path:
