@@ -22,6 +22,7 @@ import numpy.typing as npt
 import msg_adapters as ma
 from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
 from gem_occ_ros.errors import GemOccError, InputError
+from gem_occ_ros.map_paths import resolve_map_path
 from gem_occ_ros.pipeline import MappingPipeline
 
 if TYPE_CHECKING:
@@ -29,24 +30,6 @@ if TYPE_CHECKING:
     from std_srvs.srv import Trigger
 
 __all__ = ["MapServices", "resolve_map_path", "service_callback"]
-
-
-def resolve_map_path(map_dir: Path, path: str) -> Path:
-    """``path`` resolved under ``map_dir`` (relative paths) and checked to stay inside it.
-
-    Raises:
-        InputError: empty path, or one that resolves outside ``map_dir`` (``..``, absolute elsewhere, symlinks).
-    """
-    if not path or not path.strip():
-        raise InputError("path: must not be empty")
-    root = map_dir.resolve()
-    p = Path(path).expanduser()
-    full = (p if p.is_absolute() else root / p).resolve()
-    if full != root and root not in full.parents:
-        raise InputError(f"path: {path!r} resolves to {full}, outside map_dir {root}")
-    if full == root:
-        raise InputError(f"path: {path!r} is map_dir itself, not a file")
-    return full
 
 
 def _describe(exc: BaseException) -> str:
