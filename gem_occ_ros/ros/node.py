@@ -39,6 +39,7 @@ from visualization_msgs.msg import MarkerArray
 import msg_adapters as ma
 from gem_occ_interfaces.msg import SubmapGraph
 from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
+from gem_occ_ros import snapshots
 from gem_occ_ros.config import NODE_NAME, MapperConfig
 from gem_occ_ros.errors import ConfigError, GemOccError
 from gem_occ_ros.pipeline import MappingPipeline
@@ -116,6 +117,8 @@ class GemOccNode(Node):
             "(the first start after an install compiles them: up to a minute; later starts ~1 s)"
         )
         warm = self.pipeline.warm_up()
+        if nc.resume:  # before the topics open: no frame is integrated into the map a snapshot then replaces
+            self.resume()
 
         # Callback groups: inputs (cheap, sequential), services, and outputs can run at the same time.
         self._inputs = MutuallyExclusiveCallbackGroup()
@@ -301,16 +304,49 @@ class GemOccNode(Node):
             self.autosave()
 
     def autosave(self) -> bool:
-        """Save to ``node.autosave_path`` under map_dir; returns True on success."""
+        """Write a snapshot at ``node.autosave_path`` under map_dir, keeping ``node.autosave_keep`` of them.
+
+        Rotation order and why a kill at any moment keeps the previous snapshot: :mod:`gem_occ_ros.snapshots`.
+        Returns True on success.
+        """
         version = self.pipeline.map_version
         try:
             full = resolve_map_path(self.map_dir, self.config.node.autosave_path)
-            self.map_services.save_to(full)
+            snapshots.write_snapshot(full, keep=self.config.node.autosave_keep, save=self.pipeline.save)
         except Exception as exc:
             self.get_logger().error(f"autosave failed: {exc}")
             return False
         self._saved_version = version
         self.get_logger().info(f"autosaved the map to {full}")
+        return True
+
+    def resume(self) -> bool:
+        """Load the newest valid snapshot of ``node.autosave_path`` (older ones when it is damaged).
+
+        Each skipped file is logged with the reason; none at all starts an empty map. Returns True when a
+        snapshot was loaded.
+        """
+        log = self.get_logger()
+        try:
+            full = resolve_map_path(self.map_dir, self.config.node.autosave_path)
+        except GemOccError as exc:
+            log.error(f"resume: {exc}; starting with an empty map")
+            return False
+        for partial in snapshots.remove_partial(full):
+            log.info(f"resume: removed {partial}, left by a snapshot write that did not finish")
+        found = snapshots.newest_valid(full, self.pipeline.load)
+        for path, reason in found.skipped:
+            log.warning(f"resume: skipped the snapshot {path}: {reason}")
+        if found.path is None:
+            log.warning(
+                f"resume: no valid snapshot ({full} or its older {full.name}.N) in {self.map_dir}: "
+                "starting with an empty map"
+            )
+            return False
+        self._saved_version = self.pipeline.map_version  # the loaded map is on disk already
+        st = self.pipeline.stats()
+        older = f" (newer ones skipped: {len(found.skipped)})" if found.skipped else ""
+        log.info(f"resume: loaded the snapshot {found.path}: {st.num_gaussians} Gaussians{older}")
         return True
 
     # ---------------------------------------------------------------- shutdown
