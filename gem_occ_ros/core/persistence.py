@@ -9,7 +9,12 @@ Layout (numpy ``.npz``, i.e. a zip of ``.npy`` arrays, all plain dtypes):
 - one ``.npy`` per named array.
 
 Every array's SHA-256 is in the header, so a truncated or altered file raises MapFormatError instead of
-loading a different map. Writing goes to a temporary file in the same folder, is fsynced, then renamed.
+loading a different map. Writing goes to a temporary file in the same folder, is fsynced, then renamed
+(a symlink at the final name is replaced, never followed).
+
+A map file is untrusted input (load_map takes any file under ``map_dir``): before any array is read, each
+zip member's declared size and each ``.npy`` header's shape times item size are checked against the bytes
+the file actually holds, so a file declaring a gigantic array is refused without allocating it.
 """
 
 from __future__ import annotations
@@ -18,8 +23,10 @@ import hashlib
 import io
 import json
 import os
+import struct
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +39,25 @@ __all__ = ["FORMAT", "VERSION", "read_map_file", "write_map_file"]
 FORMAT = "gem_occ_map"
 VERSION = 2
 """Version 2: each memory stores only its own arrays (version 1 hierarchical maps also held a flat copy)."""
+
+
+_MAX_ARRAY_BYTES = 1 << 34
+"""16 GiB: no single array of a map file may declare more, whatever its compression."""
+_DEFLATE_MAX_RATIO = 1032
+"""Deflate's largest possible expansion: a member cannot decompress to more than this times its stored size."""
+_READ_ERRORS = (
+    zipfile.BadZipFile,
+    zipfile.LargeZipFile,
+    zlib.error,
+    struct.error,
+    ValueError,
+    OSError,
+    EOFError,
+    KeyError,
+    NotImplementedError,  # a compression method zipfile lacks
+    RuntimeError,  # an encrypted member
+    OverflowError,
+)
 
 
 def _digest(a: np.ndarray) -> str:
@@ -83,9 +109,10 @@ def read_map_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarra
     except OSError as exc:
         raise MapFormatError(f"{path}: cannot read: {exc}") from exc
     try:
+        _check_declared_sizes(path, data)
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+    except _READ_ERRORS as exc:
         raise MapFormatError(f"{path}: not a readable map file (truncated or corrupt): {exc}") from exc
     if "header" not in arrays or "header_sha256" not in arrays:
         raise MapFormatError(f"{path}: no header: not a gem_occ map")
@@ -94,7 +121,7 @@ def read_map_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarra
         raise MapFormatError(f"{path}: header fails its checksum (file altered or damaged)")
     try:
         head = json.loads(blob.tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise MapFormatError(f"{path}: header is not valid JSON") from exc
     if not isinstance(head, dict) or head.get("format") != FORMAT:
         raise MapFormatError(
@@ -108,6 +135,45 @@ def read_map_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarra
         raise MapFormatError(f"{path}: the arrays in the file do not match its header")
     for name, a in arrays.items():
         m = meta[name]
+        if not isinstance(m, dict):
+            raise MapFormatError(f"{path}: the header's entry for array {name!r} is not an object")
         if a.dtype.str != m.get("dtype") or list(a.shape) != m.get("shape") or _digest(a) != m.get("sha256"):
             raise MapFormatError(f"{path}: array {name!r} fails its checksum (file altered or damaged)")
     return head, arrays
+
+
+def _check_declared_sizes(path: Path, data: bytes) -> None:
+    """Refuse a member whose declared size cannot be the bytes it holds, before any array is allocated.
+
+    Raises:
+        MapFormatError: naming the array whose zip entry or ``.npy`` header declares too much.
+    """
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        for info in zf.infolist():
+            name = info.filename.removesuffix(".npy")
+            stored = info.compress_size
+            limit = stored if info.compress_type == zipfile.ZIP_STORED else stored * _DEFLATE_MAX_RATIO
+            if info.file_size > min(limit, _MAX_ARRAY_BYTES):
+                raise MapFormatError(
+                    f"{path}: array {name!r} declares {info.file_size} bytes, more than its "
+                    f"{stored} stored bytes can hold (refused before reading)"
+                )
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                elif version == (2, 0):
+                    shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                else:
+                    raise MapFormatError(f"{path}: array {name!r} has .npy format version {version}, not 1.0 or 2.0")
+                offset = fh.tell()
+            count = 1
+            for dim in shape:
+                if dim < 0:
+                    raise MapFormatError(f"{path}: array {name!r} declares a negative dimension {shape}")
+                count *= dim
+            if count * dtype.itemsize > info.file_size - offset:
+                raise MapFormatError(
+                    f"{path}: array {name!r} declares shape {shape} of {dtype} ({count * dtype.itemsize} bytes), "
+                    f"more than its {info.file_size - offset} data bytes (refused before reading)"
+                )
