@@ -1,7 +1,12 @@
-"""Fallback for MCAP files whose summary or footer is damaged: read record by record from the start."""
+"""Fallback for MCAP files whose summary or footer is damaged: read record by record from the start.
+
+No record may declare more bytes than the whole file holds: a damaged or crafted length field ends the
+readable data (a DataError after the messages before it) instead of allocating what it claims.
+"""
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 from collections.abc import Collection, Iterator
 from pathlib import Path
@@ -32,7 +37,7 @@ class McapStreamFile:
             for rec in self._records():
                 if isinstance(rec, Message):
                     counts[rec.channel_id] += 1
-        except (McapError, OSError, ValueError, EOFError) as exc:
+        except (McapError, OSError, ValueError, EOFError, MemoryError) as exc:  # MemoryError: a chunk's declared size
             self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         self.total = sum(counts.values())
         self.topics: list[TopicInfo] = []
@@ -52,7 +57,8 @@ class McapStreamFile:
 
     def _records(self) -> Iterator[object]:
         with self.path.open("rb") as f:
-            for rec in StreamReader(f, validate_crcs=True).records:
+            size = os.fstat(f.fileno()).st_size
+            for rec in StreamReader(f, validate_crcs=True, record_size_limit=size).records:
                 if isinstance(rec, Schema):
                     self.schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
@@ -73,7 +79,7 @@ class McapStreamFile:
                         schema = self.schemas.get(ch.schema_id)
                         msgtype = normalize_msgtype(schema.name) if schema else ""
                         yield BagMessage(ch.topic, msgtype, rec.log_time, rec.data)
-        except (McapError, OSError, ValueError, EOFError):
+        except (McapError, OSError, ValueError, EOFError, MemoryError):
             pass  # reported below, with the count of the first pass
         if self.error is not None:
             raise DataError(f"{self.path}: truncated or damaged after {self.total} message(s) ({self.error})")
