@@ -161,7 +161,8 @@ class StampSynchronizer:
         self._clock: int | None = None  # newest stamp seen (message time)
         self._first: int | None = None
         self.drops: Counter[str] = Counter()
-        """Dropped frames by reason (``no_pose``, ``no_tf``, ``no_camera_info``, ``duplicate``, ``sync_overflow``)."""
+        """Dropped frames by reason (``no_pose``, ``no_tf``, ``no_camera_info``, ``duplicate``, ``sync_overflow``,
+        ``reset``)."""
         self.missing: Counter[str] = Counter()
         """Frames that went on without an optional stream, by stream."""
         self.unused: Counter[str] = Counter()
@@ -229,6 +230,26 @@ class StampSynchronizer:
                 self.unused[stream] += sum(not m.used for m in buf)
                 buf.clear()
         return out
+
+    def reset(self) -> None:
+        """Forget every waiting image, open group and buffered message, and message time (stamps went backwards).
+
+        The counters are kept: waiting images are dropped as ``reset``, buffered messages that never matched an
+        image are counted in :attr:`unused`.
+        """
+        waiting = [(c, p.stamp) for c, cam in self._cams.items() for p in cam.pending]
+        waiting += [(c, f.stamp_ns) for g in self._groups for c, f in g.frames.items()]
+        for cam in self._cams.values():
+            for stream, buf in cam.buffers.items():
+                self.unused[stream] += sum(not m.used for m in buf)
+                buf.clear()
+            cam.pending.clear()
+            cam.last_stamp.clear()
+        self._groups.clear()
+        for camera, stamp in waiting:
+            self._drop("reset", camera, f"the image at {stamp / NS_PER_S:.6f} s was waiting when the input was reset")
+        self._clock = None
+        self._first = None
 
     def pending_count(self) -> int:
         """Images still waiting for their streams or their group."""

@@ -7,6 +7,9 @@ Colour and labels may be sensor_msgs/Image or CompressedImage, depth an Image or
 compressedDepth (``msg_adapters`` tells them apart). The pose of a frame is, by ``pose_source``: a PoseStamped
 of the optical frame (topic); a nav_msgs/Odometry of a robot frame, composed with the TF from its
 ``child_frame_id`` to the image's frame (odom); or a TF lookup map -> image frame (tf).
+
+Bad input never raises out of the input methods and never reaches the map: each frame or message that cannot be
+used is dropped and counted by reason (:data:`gem_occ_ros.pipeline.stats.DROP_REASONS`) with a rate-limited warning.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import numpy as np
 import msg_adapters as ma
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError, InputError
-from gem_occ_ros.label_map import apply_label_map, load_label_map
+from gem_occ_ros.label_map import TABLE_SIZE, apply_label_map, load_label_map
+from gem_occ_ros.labels import CLASS_IDS, EMPTY, IGNORE
 from gem_occ_ros.pipeline.stats import Counters
 from gem_occ_ros.sync import CameraFrame, StampSynchronizer, SyncedGroup
 from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
@@ -30,6 +34,28 @@ __all__ = ["Ingest", "RosMessage"]
 
 RosMessage: TypeAlias = Any
 """A ROS message of either flavour (rclpy or rosbags); neither ships type stubs, ``msg_adapters`` checks them."""
+
+_VALID_LABELS = np.zeros(TABLE_SIZE, dtype=bool)
+_VALID_LABELS[[EMPTY, *CLASS_IDS, IGNORE]] = True
+"""Which uint8 label ids belong to the label set (0 empty, the classes, 255 unknown)."""
+
+
+class _RejectedError(InputError):
+    """A frame that cannot be used, with the drop reason it is counted under."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def _read_reason(exc: ma.AdapterError, default: str) -> str:
+    """The drop reason of an adapter's error: the field it names, else the stream's ``default``."""
+    field = exc.field
+    if field.endswith((".encoding", ".format")):
+        return "bad_encoding"
+    if field.endswith(".step"):
+        return "bad_step"
+    return default
 
 
 class Ingest:
@@ -42,6 +68,8 @@ class Ingest:
         push: Receives each frame (an Observation, or an ObservationGroup with several cameras); called with
             ``counters.lock`` held.
         now: Wall-clock time (s) for the synchronizer's timeouts, or None for message time only.
+        reset: Empties the map (and what is queued for it) when stamps go backwards and ``node.stamp_backwards``
+            is ``reset``; called without ``counters.lock`` held.
     """
 
     def __init__(
@@ -52,8 +80,10 @@ class Ingest:
         counters: Counters,
         push: Callable[[Observation | ObservationGroup], None],
         now: Callable[[], float | None],
+        reset: Callable[[], None] | None = None,
     ) -> None:
         self.config = config
+        self._reset = reset
         nc = config.node
         self.tf = tf
         self._counters = counters
@@ -75,12 +105,18 @@ class Ingest:
         self.last_stamp_ns = 0
         self.label_table: np.ndarray | None = load_label_map(nc.label_map) if nc.label_map else None
         """The (256,) lookup of ``node.label_map`` applied to every semantic image, or None (labels as given)."""
+        self._newest_image: dict[str, int] = {}
+        self._previous: dict[str, tuple[int, np.ndarray]] = {}
+        """Per camera: (stamp ns, position in the map) of its newest frame handed on (the pose-jump reference)."""
 
     def add(self, camera: str, stream: str, msg: RosMessage) -> None:
         """A message of ``stream`` (one of :data:`gem_occ_ros.sync.STREAMS`) of ``camera``."""
-        if camera not in self.sync.cameras:
-            raise InputError(f"camera {camera!r} is not in cameras {self.sync.cameras}")
         c = self._counters
+        if camera not in self.sync.cameras:
+            with c.lock:
+                c.received[f"{camera}/{stream}"] += 1
+                c.drop("unknown_camera", f"a {stream} message of camera {camera!r}, not in cameras {self.sync.cameras}")
+            return
         header: Any = getattr(msg, "header", None)
         try:
             stamp = ma.stamp_to_ns(header.stamp)
@@ -92,8 +128,45 @@ class Ingest:
             return
         with c.lock:
             c.received[f"{camera}/{stream}"] += 1
-            groups = self.sync.add(camera, stream, msg, stamp, frame_id=frame_id, now=self._now())
-            self._enqueue_groups(groups)
+            newest = self._newest_image.get(camera) if stream == "image" else None
+            if newest is None or stamp >= newest:
+                self._add_locked(camera, stream, msg, stamp, frame_id)
+                return
+            if self.config.node.stamp_backwards == "reject":
+                c.drop(
+                    "stamp_backwards",
+                    f"{camera}: image at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s "
+                    "(node.stamp_backwards: reject)",
+                )
+                return
+        self._reset_input(camera, stamp, newest)
+        with c.lock:
+            self._add_locked(camera, stream, msg, stamp, frame_id)
+
+    def _add_locked(self, camera: str, stream: str, msg: RosMessage, stamp: int, frame_id: str) -> None:
+        if stream == "image":
+            self._newest_image[camera] = max(stamp, self._newest_image.get(camera, stamp))
+        groups = self.sync.add(camera, stream, msg, stamp, frame_id=frame_id, now=self._now())
+        self._enqueue_groups(groups)
+
+    def _reset_input(self, camera: str, stamp: int, newest: int) -> None:
+        """Stamps went backwards with ``node.stamp_backwards: reset``: a new run starts with an empty map."""
+        c = self._counters
+        with c.lock:
+            c.warn(
+                "stamp_backwards",
+                f"{camera}: image at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s: "
+                "resetting the map and the TF history (node.stamp_backwards: reset)",
+            )
+        if self._reset is not None:
+            self._reset()  # takes the map lock: outside the input lock, as the worker takes them
+        with c.lock:
+            self.tf.clear()
+            self.sync.reset()
+            self._newest_image.clear()
+            self._previous.clear()
+            self.last_pose = None
+            self.last_stamp_ns = 0
 
     def on_tf(self, msg: RosMessage, *, static: bool = False) -> None:
         """A tf2_msgs/TFMessage from /tf (``static=False``) or /tf_static (``static=True``)."""
@@ -102,7 +175,12 @@ class Ingest:
         newest = None
         with c.lock:
             c.received[key] += 1
-            for tr in getattr(msg, "transforms", ()):
+            try:
+                transforms = list(getattr(msg, "transforms", ()))
+            except TypeError as exc:
+                c.warn(f"bad_{key}", f"{key}: ignored a message whose transforms are not a list: {exc}")
+                transforms = []
+            for tr in transforms:
                 try:
                     stamp = ma.stamp_to_ns(tr.header.stamp)
                     t, q = tr.transform.translation, tr.transform.rotation
@@ -114,7 +192,7 @@ class Ingest:
                         np.array((q.x, q.y, q.z, q.w), dtype=np.float64),
                         static=static,
                     )
-                except (GemOccError, AttributeError, TypeError) as exc:
+                except (GemOccError, AttributeError, TypeError, ValueError, OverflowError) as exc:
                     c.warn(f"bad_{key}", f"{key}: ignored a transform: {exc}")
                     continue
                 if not static:
@@ -175,43 +253,116 @@ class Ingest:
         return T_map_child @ T_child_cam
 
     def _build(self, frame: CameraFrame) -> Observation:
+        """The frame's Observation; raises _RejectedError (with its drop reason) or GemOccError on bad input."""
         nc = self.config.node
-        rgb = ma.image_to_rgb(frame.image)
-        K = ma.camera_info_to_K(frame.camera_info)
-        if self.config.pose_source == "tf":
-            T = frame.pose
-        elif self.config.pose_source == "odom":
-            T = self._odom_pose(frame)
-        else:
-            self._check_map_frame(frame.pose, "pose")
-            T = ma.pose_to_matrix(frame.pose)
-        depth = ma.image_to_depth(frame.depth, depth_scale=nc.depth_scale) if frame.depth is not None else None
-        sem = ma.image_to_labels(frame.semantic) if frame.semantic is not None else None
-        if sem is not None and self.label_table is not None:
-            sem = apply_label_map(sem, self.label_table)
+        try:
+            rgb = ma.image_to_rgb(frame.image)
+        except ma.AdapterError as exc:
+            raise _RejectedError(_read_reason(exc, "bad_message"), f"image: {exc}") from exc
+        try:
+            intrinsics = ma.camera_info_to_intrinsics(frame.camera_info)
+        except ma.AdapterError as exc:
+            raise _RejectedError("bad_intrinsics", f"camera_info: {exc}") from exc
+        h, w = rgb.shape[:2]
+        if intrinsics.size != (w, h):
+            raise _RejectedError(
+                "size_mismatch", f"image is {w}x{h}, camera_info says {intrinsics.width}x{intrinsics.height}"
+            )
+        T = self._pose(frame)
+        depth = self._depth(frame, (h, w)) if frame.depth is not None else None
+        sem = self._labels(frame, (h, w)) if frame.semantic is not None else None
         obs = Observation(
             stamp=frame.stamp_ns / NS_PER_S,
             rgb=rgb,
-            K=K,
+            K=intrinsics.K,
             T_world_cam=T,
             depth=depth,
             semantic=sem,
             camera=frame.camera,
         )
-        return obs.validate()
+        obs.validate()
+        self._check_speed(frame, obs.T_world_cam, nc.max_pose_speed)
+        return obs
+
+    def _pose(self, frame: CameraFrame) -> np.ndarray:
+        if self.config.pose_source == "tf":
+            T: np.ndarray = frame.pose
+            return T
+        try:
+            if self.config.pose_source == "odom":
+                return self._odom_pose(frame)
+            self._check_map_frame(frame.pose, "pose")
+            return ma.pose_to_matrix(frame.pose)
+        except ma.AdapterError as exc:
+            raise _RejectedError("bad_pose", f"pose: {exc}") from exc
+
+    def _depth(self, frame: CameraFrame, shape: tuple[int, int]) -> np.ndarray:
+        try:
+            depth = ma.image_to_depth(frame.depth, depth_scale=self.config.node.depth_scale)
+        except ma.AdapterError as exc:
+            raise _RejectedError(_read_reason(exc, "bad_message"), f"depth: {exc}") from exc
+        if depth.shape != shape:
+            raise _RejectedError(
+                "size_mismatch", f"depth is {depth.shape[1]}x{depth.shape[0]}, the image {shape[1]}x{shape[0]}"
+            )
+        negative = depth < 0
+        if negative.any():
+            depth = np.where(negative, np.float32(0.0), depth)  # an invalid pixel, as 0 is
+        if not np.any(np.isfinite(depth) & (depth > 0)):
+            raise _RejectedError("bad_depth", "depth has no valid pixel (every one is 0, NaN, inf or negative)")
+        return depth
+
+    def _labels(self, frame: CameraFrame, shape: tuple[int, int]) -> np.ndarray:
+        try:
+            sem = ma.image_to_labels(frame.semantic)
+        except ma.AdapterError as exc:
+            raise _RejectedError(_read_reason(exc, "bad_message"), f"semantic: {exc}") from exc
+        if sem.shape != shape:
+            raise _RejectedError(
+                "size_mismatch", f"semantic is {sem.shape[1]}x{sem.shape[0]}, the image {shape[1]}x{shape[0]}"
+            )
+        if self.label_table is not None:
+            sem = apply_label_map(sem, self.label_table)
+        valid = _VALID_LABELS[sem]
+        if not valid.all():
+            bad = np.unique(sem[~valid])
+            shown = ", ".join(map(str, bad[:8])) + (" ..." if bad.size > 8 else "")
+            raise _RejectedError("bad_labels", f"semantic has ids outside the label set (0..11, 255): {shown}")
+        return sem
+
+    def _check_speed(self, frame: CameraFrame, T: np.ndarray, max_speed: float) -> None:
+        prev = self._previous.get(frame.camera)
+        if max_speed <= 0 or prev is None or frame.stamp_ns <= prev[0]:
+            return
+        dist = float(np.linalg.norm(T[:3, 3] - prev[1]))
+        dt = (frame.stamp_ns - prev[0]) / NS_PER_S
+        if dist > max_speed * dt:
+            raise _RejectedError(
+                "pose_jump",
+                f"the pose moved {dist:.3f} m in {dt:.3f} s ({dist / dt:.3g} m/s > node.max_pose_speed {max_speed:g})",
+            )
 
     def _enqueue_groups(self, groups: list[SyncedGroup]) -> None:
         for g in groups:
-            obs: list[Observation] = []
+            built: list[tuple[CameraFrame, Observation]] = []
             for f in g.frames:
+                at = f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s"
                 try:
-                    obs.append(self._build(f))
+                    built.append((f, self._build(f)))
+                except _RejectedError as exc:
+                    self._counters.drop(exc.reason, f"{at}: {exc}")
                 except TransformError as exc:  # pose_source odom: no TF from the odometry's child to the camera
-                    self._counters.drop("no_tf", f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s: {exc}")
+                    self._counters.drop("no_tf", f"{at}: {exc}")
                 except GemOccError as exc:
-                    self._counters.drop("bad_message", f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s: {exc}")
-            if not obs:
+                    self._counters.drop("bad_message", f"{at}: {exc}")
+                except (ValueError, TypeError, AttributeError, IndexError, OverflowError, ArithmeticError) as exc:
+                    # A message malformed in a way no check names: the frame goes, the input keeps running.
+                    self._counters.drop("bad_message", f"{at}: {type(exc).__name__}: {exc}")
+            if not built:
                 continue
+            obs = [o for _, o in built]
+            for f, o in built:
+                self._previous[f.camera] = (f.stamp_ns, o.T_world_cam[:3, 3].copy())
             item: Observation | ObservationGroup = obs[0] if len(self.config.cameras) == 1 else ObservationGroup(obs)
             self.last_pose = obs[0].T_world_cam
             self.last_stamp_ns = g.stamp_ns

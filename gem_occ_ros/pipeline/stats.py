@@ -8,7 +8,33 @@ from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["Counters", "PipelineStats", "RateLimitedLog"]
+__all__ = ["DROP_REASONS", "Counters", "PipelineStats", "RateLimitedLog"]
+
+DROP_REASONS: dict[str, str] = {
+    "bad_message": "a message that cannot be read (no usable header, bad data length, pose not in the map frame ...)",
+    "unknown_camera": "a message for a camera not in ``cameras``",
+    "size_mismatch": "image, depth, semantic and camera_info sizes differ",
+    "bad_encoding": "an encoding that is unknown or wrong for the stream",
+    "bad_step": "``Image.step`` smaller than width x bytes per pixel",
+    "bad_depth": "a depth image without one valid pixel (all zero, NaN, inf or negative)",
+    "bad_intrinsics": "a camera_info with zero or negative focal length, NaN, or a K that is not pinhole",
+    "bad_pose": "a pose with NaN or inf, or a quaternion whose norm is off 1 by more than ``QUAT_TOL``",
+    "pose_jump": "a pose moving faster than ``node.max_pose_speed`` from the camera's previous frame",
+    "stamp_backwards": "an image older than the newest one of its camera (``node.stamp_backwards: reject``)",
+    "bad_labels": "a semantic image with ids other than 0..11 and 255 (after ``node.label_map``)",
+    "no_camera_info": "no camera_info for the image within the synchronizer's timeout",
+    "no_pose": "no pose for the image within the synchronizer's timeout",
+    "no_tf": "no TF for the image's pose",
+    "duplicate": "a second image with the same stamp",
+    "sync_overflow": "more images waiting for their streams than ``node.max_pending``",
+    "queue_full": "the worker is behind (``node.queue_policy: drop_oldest``)",
+    "superseded": "the worker is busy (``node.queue_policy: keep_latest``)",
+    "integrate_error": "integrating the frame failed",
+    "reset": "frames still queued when the map was reset",
+    "shutdown": "frames still queued at shutdown",
+}
+"""Every reason a frame or message is dropped for: the keys of ``PipelineStats.drops`` (``dropped.<reason>`` in
+/diagnostics)."""
 
 
 class RateLimitedLog:
