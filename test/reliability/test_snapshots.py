@@ -1,0 +1,345 @@
+"""Nothing lost: rotating snapshots, the newest valid one on resume, SIGKILL at any moment (issue 15, item 3).
+
+The unit tests drive :mod:`gem_occ_ros.snapshots` with real map files (core.persistence); the node tests kill
+a real ``gem_occ_node`` with SIGKILL and restart it with ``node.resume: true``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import re
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gem_occ_ros import load_map, snapshots
+from gem_occ_ros.config import MapperConfig
+from gem_occ_ros.core.persistence import read_map_file, write_map_file
+from gem_occ_ros.errors import MapFormatError
+from gem_occ_ros.labels import STATE_OCCUPIED
+from gem_occ_ros.ros.feed import BoxRoom
+
+# ------------------------------------------------------------------------------------------------ unit tests
+
+
+def _save(k: int):
+    def save(p: Path) -> None:
+        write_map_file(p, {"k": k}, {"a": np.arange(1000 + k, dtype=np.int64)})
+
+    return save
+
+
+def _k(p: Path) -> int:
+    return int(read_map_file(p)[0]["k"])
+
+
+def _truncate(p: Path) -> None:
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+
+
+def _corrupt(p: Path) -> None:
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    p.write_bytes(bytes(data))
+
+
+def test_rotation_keeps_the_last_k_newest_first(tmp_path):
+    path = tmp_path / "maps" / "auto.gemocc"
+    for k in range(5):
+        snapshots.write_snapshot(path, keep=3, save=_save(k))
+    assert [p.name for p in snapshots.snapshot_paths(path)] == ["auto.gemocc", "auto.gemocc.1", "auto.gemocc.2"]
+    assert [_k(p) for p in snapshots.snapshot_paths(path)] == [4, 3, 2]
+    assert sorted(p.name for p in path.parent.iterdir()) == ["auto.gemocc", "auto.gemocc.1", "auto.gemocc.2"]
+    # A smaller keep later removes the numbers beyond it; keep=1 replaces the one file.
+    snapshots.write_snapshot(path, keep=2, save=_save(5))
+    assert [_k(p) for p in snapshots.snapshot_paths(path)] == [5, 4]
+    snapshots.write_snapshot(path, keep=1, save=_save(6))
+    assert [_k(p) for p in snapshots.snapshot_paths(path)] == [6]
+    with pytest.raises(ValueError, match="keep"):
+        snapshots.write_snapshot(path, keep=0, save=_save(7))
+
+
+@pytest.mark.parametrize("keep", [1, 2, 3])
+def test_a_kill_at_any_step_of_a_write_leaves_the_previous_snapshot(tmp_path, monkeypatch, keep):
+    """Stop the write before each of its renames (as a SIGKILL there would): the newest valid is old or new."""
+    real = os.replace
+    for stop_at in range(keep + 3):
+        path = tmp_path / f"s{stop_at}" / "auto.gemocc"
+        for k in range(keep):
+            snapshots.write_snapshot(path, keep=keep, save=_save(k))
+        calls = [0]
+
+        def replace(src, dst, *, _stop=stop_at, calls=calls):
+            if calls[0] == _stop:
+                raise KeyboardInterrupt  # stands for the kill: nothing after this point runs
+            calls[0] += 1
+            real(src, dst)
+
+        monkeypatch.setattr(snapshots.os, "replace", replace)
+        with contextlib.suppress(KeyboardInterrupt):
+            snapshots.write_snapshot(path, keep=keep, save=_save(99))
+        monkeypatch.setattr(snapshots.os, "replace", real)
+        found = snapshots.newest_valid(path, _k)
+        assert found.value in (keep - 1, 99), (stop_at, found)
+        assert not found.skipped
+        # Starting again: partial files go, the next write rotates as usual.
+        snapshots.remove_partial(path)
+        assert not [p for p in path.parent.iterdir() if p.name.startswith(".")]
+        snapshots.write_snapshot(path, keep=keep, save=_save(100))
+        assert snapshots.newest_valid(path, _k).value == 100
+
+
+def test_newest_valid_skips_a_truncated_or_corrupt_newest(tmp_path):
+    path = tmp_path / "auto.gemocc"
+    for k in range(3):
+        snapshots.write_snapshot(path, keep=3, save=_save(k))
+    _truncate(path)
+    found = snapshots.newest_valid(path, _k)
+    assert (found.value, found.path) == (1, tmp_path / "auto.gemocc.1")
+    assert [p for p, _ in found.skipped] == [path] and "truncated or corrupt" in found.skipped[0][1]
+    _corrupt(tmp_path / "auto.gemocc.1")
+    found = snapshots.newest_valid(path, _k)
+    assert (found.value, found.path) == (0, tmp_path / "auto.gemocc.2")
+    assert [p.name for p, _ in found.skipped] == ["auto.gemocc", "auto.gemocc.1"]
+    with pytest.raises(MapFormatError):
+        read_map_file(tmp_path / "auto.gemocc.1")
+
+
+def test_newest_valid_with_all_corrupt_or_none(tmp_path):
+    path = tmp_path / "auto.gemocc"
+    none = snapshots.newest_valid(path, _k)
+    assert none.path is None and none.value is None and none.skipped == []
+    for k in range(2):
+        snapshots.write_snapshot(path, keep=2, save=_save(k))
+    _truncate(path)
+    _corrupt(tmp_path / "auto.gemocc.1")
+    bad = snapshots.newest_valid(path, _k)
+    assert bad.path is None and len(bad.skipped) == 2
+    # A gap (a kill between the rotation and the last rename) is skipped over.
+    path.unlink()
+    snapshots.write_snapshot(tmp_path / "other.gemocc", keep=3, save=_save(5))
+    os.replace(tmp_path / "other.gemocc", tmp_path / "auto.gemocc.2")
+    assert snapshots.newest_valid(path, _k).path == tmp_path / "auto.gemocc.2"
+
+
+def test_remove_partial_deletes_only_unfinished_writes(tmp_path):
+    path = tmp_path / "auto.gemocc"
+    snapshots.write_snapshot(path, keep=2, save=_save(0))
+    leftovers = [
+        snapshots.staging_path(path),
+        tmp_path / ".auto.gemocc.abc123.tmp",
+        tmp_path / ".auto.gemocc.incoming.xyz.tmp",
+    ]
+    for p in leftovers:
+        p.write_bytes(b"partial")
+    (tmp_path / "keep.tmp").write_bytes(b"someone else's")
+    assert sorted(snapshots.remove_partial(path)) == sorted(leftovers)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["auto.gemocc", "keep.tmp"]
+
+
+# ------------------------------------------------------------------------------------------------ node tests
+
+ROOM = BoxRoom(width=160, height=120)
+N = 8
+SNAP = "autosave.gemocc"
+
+
+def _probes(i: int, stride: int = 12) -> np.ndarray:
+    """Surface points seen by frame i and points half-way along the same rays."""
+    obs = ROOM.observation(i, N)
+    T, K = obs.T_world_cam, ROOM.K
+    v, u = np.mgrid[4 : ROOM.height : stride, 4 : ROOM.width : stride]
+    z = obs.depth[v, u]
+    pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+    surf = pc @ T[:3, :3].T + T[:3, 3]
+    return np.concatenate([surf, T[:3, 3] + 0.5 * (surf - T[:3, 3])])
+
+
+PROBES = np.concatenate([_probes(1), _probes(6)])
+
+
+def _params(write_params, tmp_path: Path, **overrides: object) -> Path:
+    values: dict[str, object] = {
+        "publish_rate": 0.0,
+        "node__queue_size": 50,
+        "node__input_reliability": "reliable",
+        "node__resume": True,
+        "node__autosave_keep": 3,
+        **overrides,
+    }
+    return write_params(tmp_path / "p.yaml", MapperConfig(), **values)
+
+
+def _wait_log(node, pattern: str, timeout: float, *, after: int = 0) -> re.Match[str]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = re.compile(pattern).search(node.output(), after)
+        if m:
+            return m
+        assert node.proc.poll() is None, f"the node exited ({node.proc.returncode}):\n{node.output()[-3000:]}"
+        time.sleep(0.05)
+    raise AssertionError(f"no log line {pattern!r} within {timeout} s:\n{node.output()[-3000:]}")
+
+
+def _start(start_node, client, params: Path, name: str):
+    """Start a node and wait until it maps and answers.
+
+    Waits for its ``ready`` line and its own first /diagnostics: after a SIGKILL the client still sees the
+    dead node's endpoints until their lease ends, so the client's own wait would return at once.
+    """
+    node = start_node(params, name=name)
+    _wait_log(node, r"ready: ", 180)
+    with client._lock:
+        client.diagnostics = {}
+    client.wait_for(lambda: "integrated" in client.diagnostics, 30, what="the new node's /diagnostics")
+    client.wait_for_node()
+    return node
+
+
+def _kill(node) -> None:
+    node.proc.send_signal(signal.SIGKILL)
+    node.proc.wait(timeout=10)
+
+
+def _feed(client, frames: range, *, room: BoxRoom = ROOM, n: int = N, stamp0: float = 0.0) -> None:
+    for i in frames:
+        client.publish_frame(room.observation(i % n, n, stamp=stamp0 + i * 0.1))
+        time.sleep(0.05)
+
+
+def _node_answers(client) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    for _ in range(20):  # retried: the first call can race the service's discovery
+        try:
+            r = client.query_points(PROBES)
+        except AssertionError:
+            continue
+        assert r.success, r.message
+        return np.asarray(r.state), np.asarray(r.label), np.asarray(r.p_occ)
+    raise AssertionError("query_occupancy never answered")
+
+
+def _file_answers(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r = load_map(path).query(PROBES)
+    return np.asarray(r.state), np.asarray(r.label), np.asarray(r.p_occ)
+
+
+def _assert_same(a, b) -> None:
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_allclose(a[2], b[2], rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_sigkill_then_resume_continues_from_the_snapshot(start_node, client, write_params, tmp_path):
+    params = _params(write_params, tmp_path, node__autosave_period=0.5)
+    maps = tmp_path / "maps"
+    node = _start(start_node, client, params, "first")
+    assert "resume: no valid snapshot" in node.output() and "starting with an empty map" in node.output()
+    _feed(client, range(4))
+    client.wait_for(lambda: client.diag("integrated") >= 4, 60, what="4 integrated frames")
+    mark = len(node.output())
+    _wait_log(node, r"autosaved the map", 30, after=mark)
+    _kill(node)
+
+    found = snapshots.newest_valid(maps / SNAP, load_map)
+    assert found.path == maps / SNAP and not found.skipped
+    expected = _file_answers(found.path)
+    assert (expected[0][: len(PROBES) // 4] == STATE_OCCUPIED).mean() > 0.8  # frame 1's surface is in it
+
+    node = _start(start_node, client, params, "second")
+    assert f"resume: loaded the snapshot {maps / SNAP}" in node.output()
+    _assert_same(_node_answers(client), expected)
+
+    # load_map of a truncated or corrupt file answers success=false with the reason; the map stays.
+    bad = maps / "bad.gemocc"
+    bad.write_bytes((maps / SNAP).read_bytes()[:5000])
+    r = client.load("bad.gemocc")
+    assert not r.success and "kept" in r.message and "truncated or corrupt" in r.message, r.message
+    data = bytearray((maps / SNAP).read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad.write_bytes(bytes(data))
+    r = client.load("bad.gemocc")
+    assert not r.success and "kept" in r.message, r.message
+    _assert_same(_node_answers(client), expected)
+
+    # It keeps integrating: frame 6's surface, unseen before the kill, becomes occupied.
+    seen = expected[0][len(PROBES) // 2 : len(PROBES) * 3 // 4]
+    assert (seen == STATE_OCCUPIED).mean() < 0.5
+    _feed(client, range(4, N), stamp0=10.0)
+    client.wait_for(lambda: client.diag("integrated") >= N - 4, 60, what="the new frames integrated")
+    now = _node_answers(client)[0][len(PROBES) // 2 : len(PROBES) * 3 // 4]
+    assert (now == STATE_OCCUPIED).mean() > 0.8
+    assert node.stop() == 0, node.output()[-3000:]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_sigkill_while_snapshots_are_written_always_resumes(start_node, client, write_params, tmp_path):
+    period = 0.2
+    params = _params(write_params, tmp_path, node__autosave_period=period)
+    maps = tmp_path / "maps"
+    room, n = BoxRoom(), 12  # 320x240: a larger map, longer writes
+    rng = random.Random(15)
+    ages = []
+    frames = 0
+    kill_time = 0.0
+    for round_ in range(4):
+        node = _start(start_node, client, params, f"round{round_}")
+        if round_:
+            m = _wait_log(node, r"resume: loaded the snapshot (\S+): (\d+) Gaussians", 5)
+            assert int(m.group(2)) > 0
+            assert "Traceback" not in node.output(), node.output()[-3000:]
+            ages.append(kill_time - Path(m.group(1)).stat().st_mtime)
+        mark = len(node.output())
+        for i in range(4):
+            client.publish_frame(room.observation((frames + i) % n, n, stamp=100.0 * round_ + 0.1 * i))
+            time.sleep(0.05)
+        frames += 4
+        client.wait_for(lambda: client.diag("integrated") >= 4, 60, what="4 integrated frames")
+        _wait_log(node, r"autosaved the map", 30, after=mark)
+        if round_ % 2:  # the moment a snapshot is being written: its staging or temporary file exists
+            deadline = time.monotonic() + 10
+            while not any(p.name.startswith(f".{SNAP}") for p in maps.iterdir()):
+                assert time.monotonic() < deadline, "never saw a snapshot being written"
+                time.sleep(0.001)
+        else:
+            time.sleep(rng.uniform(0.0, 2 * period))
+        kill_time = time.time()
+        _kill(node)
+    node = _start(start_node, client, params, "last")
+    m = _wait_log(node, r"resume: loaded the snapshot (\S+)", 5)
+    ages.append(kill_time - Path(m.group(1)).stat().st_mtime)
+    assert node.stop() == 0
+    # Lost at most the period plus the write in flight (a loaded 2-core machine: a generous bound).
+    assert max(ages) < period + 2.0, ages
+    print(f"snapshot age at SIGKILL (s): {[round(a, 3) for a in ages]}")
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_truncated_newest_snapshot_resumes_from_the_previous(start_node, client, write_params, tmp_path):
+    maps = tmp_path / "maps"
+    params = _params(write_params, tmp_path, node__autosave_period=0.3)
+    node = _start(start_node, client, params, "make")
+    for k in range(2):  # two snapshots at least: the newest holds all 6 frames
+        _feed(client, range(3 * k, 3 * k + 3))
+        client.wait_for(lambda k=k: client.diag("integrated") >= 3 * k + 3, 60, what="the frames integrated")
+        _wait_log(node, r"autosaved the map", 30, after=len(node.output()))
+    assert node.stop() == 0
+    assert (maps / f"{SNAP}.1").is_file()
+    expected = _file_answers(maps / f"{SNAP}.1")
+    _truncate(maps / SNAP)
+
+    node = _start(start_node, client, params, "resume")
+    out = node.output()
+    assert f"resume: skipped the snapshot {maps / SNAP}: " in out and "truncated or corrupt" in out, out[-3000:]
+    assert f"resume: loaded the snapshot {maps / SNAP}.1" in out, out[-3000:]
+    _assert_same(_node_answers(client), expected)
+    assert node.stop() == 0
