@@ -105,7 +105,8 @@ class Ingest:
         self.last_stamp_ns = 0
         self.label_table: np.ndarray | None = load_label_map(nc.label_map) if nc.label_map else None
         """The (256,) lookup of ``node.label_map`` applied to every semantic image, or None (labels as given)."""
-        self._newest_image: dict[str, int] = {}
+        self._newest: dict[tuple[str, str], int] = {}
+        """Newest stamp (ns) by (camera, stream): each stream is expected in stamp order."""
         self._previous: dict[str, tuple[int, np.ndarray]] = {}
         """Per camera: (stamp ns, position in the map) of its newest frame handed on (the pose-jump reference)."""
 
@@ -128,34 +129,39 @@ class Ingest:
             return
         with c.lock:
             c.received[f"{camera}/{stream}"] += 1
-            newest = self._newest_image.get(camera) if stream == "image" else None
+            newest = self._newest.get((camera, stream))
             if newest is None or stamp >= newest:
                 self._add_locked(camera, stream, msg, stamp, frame_id)
                 return
             if self.config.node.stamp_backwards == "reject":
-                c.drop(
-                    "stamp_backwards",
-                    f"{camera}: image at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s "
-                    "(node.stamp_backwards: reject)",
-                )
+                if stream == "image":
+                    c.drop(
+                        "stamp_backwards",
+                        f"{camera}: image at {stamp / NS_PER_S:.6f} s is older than the newest, "
+                        f"{newest / NS_PER_S:.6f} s (node.stamp_backwards: reject)",
+                    )
+                else:  # matches no image still to come; the synchronizer counts it unused
+                    self._add_locked(camera, stream, msg, stamp, frame_id)
                 return
-        self._reset_input(camera, stamp, newest)
+        # Any stream of a camera going back is a new run (a restarted bag or simulation): reset on its first message,
+        # so that none of the new run's first frame is lost.
+        self._reset_input(f"{camera}/{stream}", stamp, newest)
         with c.lock:
             self._add_locked(camera, stream, msg, stamp, frame_id)
 
     def _add_locked(self, camera: str, stream: str, msg: RosMessage, stamp: int, frame_id: str) -> None:
-        if stream == "image":
-            self._newest_image[camera] = max(stamp, self._newest_image.get(camera, stamp))
+        key = (camera, stream)
+        self._newest[key] = max(stamp, self._newest.get(key, stamp))
         groups = self.sync.add(camera, stream, msg, stamp, frame_id=frame_id, now=self._now())
         self._enqueue_groups(groups)
 
-    def _reset_input(self, camera: str, stamp: int, newest: int) -> None:
+    def _reset_input(self, what: str, stamp: int, newest: int) -> None:
         """Stamps went backwards with ``node.stamp_backwards: reset``: a new run starts with an empty map."""
         c = self._counters
         with c.lock:
             c.warn(
                 "stamp_backwards",
-                f"{camera}: image at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s: "
+                f"{what}: a message at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s: "
                 "resetting the map and the TF history (node.stamp_backwards: reset)",
             )
         if self._reset is not None:
@@ -163,7 +169,7 @@ class Ingest:
         with c.lock:
             self.tf.clear()
             self.sync.reset()
-            self._newest_image.clear()
+            self._newest.clear()
             self._previous.clear()
             self.last_pose = None
             self.last_stamp_ns = 0
