@@ -11,7 +11,6 @@ from collections import Counter
 from collections.abc import Collection, Iterator
 from pathlib import Path
 
-from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
@@ -37,7 +36,7 @@ class McapStreamFile:
             for rec in self._records():
                 if isinstance(rec, Message):
                     counts[rec.channel_id] += 1
-        except (McapError, OSError, ValueError, EOFError, MemoryError) as exc:  # MemoryError: a chunk's declared size
+        except Exception as exc:  # McapError, struct.error, ValueError, MemoryError (a chunk's declared size) ...
             self.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         self.total = sum(counts.values())
         self.topics: list[TopicInfo] = []
@@ -79,7 +78,7 @@ class McapStreamFile:
                         schema = self.schemas.get(ch.schema_id)
                         msgtype = normalize_msgtype(schema.name) if schema else ""
                         yield BagMessage(ch.topic, msgtype, rec.log_time, rec.data)
-        except (McapError, OSError, ValueError, EOFError, MemoryError):
+        except Exception:  # the same failures as the first pass
             pass  # reported below, with the count of the first pass
         if self.error is not None:
             raise DataError(f"{self.path}: truncated or damaged after {self.total} message(s) ({self.error})")
