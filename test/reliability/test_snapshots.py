@@ -229,6 +229,14 @@ def _file_answers(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(r.state), np.asarray(r.label), np.asarray(r.p_occ)
 
 
+def _frames_in(path: Path) -> int:
+    """Frames integrated into the snapshot at ``path`` (0 while it is absent or being renamed)."""
+    try:
+        return load_map(path).memory.frames
+    except MapFormatError:
+        return 0
+
+
 def _assert_same(a, b) -> None:
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
@@ -288,33 +296,44 @@ def test_sigkill_while_snapshots_are_written_always_resumes(start_node, client, 
     room, n = BoxRoom(), 12  # 320x240: a larger map, longer writes
     rng = random.Random(15)
     ages = []
-    frames = 0
+    frames: list[int] = []
     kill_time = 0.0
     for round_ in range(4):
         node = _start(start_node, client, params, f"round{round_}")
         if round_:
             m = _wait_log(node, r"resume: loaded the snapshot (\S+): (\d+) Gaussians", 5)
             assert int(m.group(2)) > 0
-            assert "Traceback" not in node.output(), node.output()[-3000:]
+            assert "Traceback" not in node.output() and "skipped the snapshot" not in node.output(), node.output()
             ages.append(kill_time - Path(m.group(1)).stat().st_mtime)
         mark = len(node.output())
-        for i in range(4):
-            client.publish_frame(room.observation((frames + i) % n, n, stamp=100.0 * round_ + 0.1 * i))
-            time.sleep(0.05)
-        frames += 4
-        client.wait_for(lambda: client.diag("integrated") >= 4, 60, what="4 integrated frames")
-        _wait_log(node, r"autosaved the map", 30, after=mark)
+        sent = [0]
+
+        def pump(*, _round=round_, _sent=sent) -> None:  # a frame every 0.1 s: the map changes every period
+            if time.monotonic() * 10 > _sent[0]:
+                _sent[0] = int(time.monotonic() * 10) + 1
+                frames.append(len(frames))
+                client.publish_frame(room.observation(len(frames) % n, n, stamp=100.0 * _round + 0.01 * len(frames)))
+
+        deadline = time.monotonic() + 60
+        while not re.search("autosaved the map", node.output()[mark:]) or client.diag("integrated") < 2:
+            assert time.monotonic() < deadline, f"no autosave after frames:\n{node.output()[-3000:]}"
+            pump()
+            time.sleep(0.01)
         if round_ % 2:  # the moment a snapshot is being written: its staging or temporary file exists
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 20
             while not any(p.name.startswith(f".{SNAP}") for p in maps.iterdir()):
                 assert time.monotonic() < deadline, "never saw a snapshot being written"
+                pump()
                 time.sleep(0.001)
         else:
-            time.sleep(rng.uniform(0.0, 2 * period))
+            until = time.monotonic() + rng.uniform(0.0, 3 * period)
+            while time.monotonic() < until:
+                pump()
+                time.sleep(0.01)
         kill_time = time.time()
         _kill(node)
     node = _start(start_node, client, params, "last")
-    m = _wait_log(node, r"resume: loaded the snapshot (\S+)", 5)
+    m = _wait_log(node, r"resume: loaded the snapshot (\S+): ", 5)
     ages.append(kill_time - Path(m.group(1)).stat().st_mtime)
     assert node.stop() == 0
     # Lost at most the period plus the write in flight (a loaded 2-core machine: a generous bound).
@@ -328,10 +347,9 @@ def test_a_truncated_newest_snapshot_resumes_from_the_previous(start_node, clien
     maps = tmp_path / "maps"
     params = _params(write_params, tmp_path, node__autosave_period=0.3)
     node = _start(start_node, client, params, "make")
-    for k in range(2):  # two snapshots at least: the newest holds all 6 frames
+    for k in range(2):  # the newest snapshot holds all 6 frames, the one before it 3 to 5
         _feed(client, range(3 * k, 3 * k + 3))
-        client.wait_for(lambda k=k: client.diag("integrated") >= 3 * k + 3, 60, what="the frames integrated")
-        _wait_log(node, r"autosaved the map", 30, after=len(node.output()))
+        client.wait_for(lambda k=k: _frames_in(maps / SNAP) == 3 * k + 3, 60, what="a snapshot of the frames")
     assert node.stop() == 0
     assert (maps / f"{SNAP}.1").is_file()
     expected = _file_answers(maps / f"{SNAP}.1")
