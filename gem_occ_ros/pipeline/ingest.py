@@ -143,6 +143,7 @@ class Ingest:
                 else:  # matches no image still to come; the synchronizer counts it unused
                     self._add_locked(camera, stream, msg, stamp, frame_id)
                 return
+            self._newest.clear()  # under the lock: a message of another thread does not start a second reset
         # Any stream of a camera going back is a new run (a restarted bag or simulation): reset on its first message,
         # so that none of the new run's first frame is lost.
         self._reset_input(f"{camera}/{stream}", stamp, newest)
@@ -169,7 +170,6 @@ class Ingest:
         with c.lock:
             self.tf.clear()
             self.sync.reset()
-            self._newest.clear()
             self._previous.clear()
             self.last_pose = None
             self.last_stamp_ns = 0
