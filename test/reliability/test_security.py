@@ -124,6 +124,31 @@ def test_query_sizes_are_bounded_by_max_query_cells(tmp_path):
     assert not res.success and "node.max_query_cells" in res.message and len(res.state) == 0
 
 
+def test_published_cloud_and_grid_boxes_are_cropped_to_max_publish_cells():
+    import threading
+
+    from gem_occ_ros.pipeline.map_access import MapAccess
+    from gem_occ_ros.tf_buffer import TransformBuffer
+
+    cfg = MapperConfig()
+    cfg.hierarchy.enabled = False
+    cfg.node.publish_scope, cfg.node.grid_scope = "local", "local"
+    cfg.node.local_radius, cfg.node.publish_resolution = 100.0, 0.005  # 4e13 cells uncropped
+    cfg.node.max_publish_cells = 50_000
+    access = MapAccess(
+        cfg, mapper=Mapper(cfg, predictor=OraclePredictor()), tf=TransformBuffer(), tf_lock=threading.RLock()
+    )
+    box = access.publish_box(np.eye(4))
+    assert box is not None
+    # The crop scales the box to the budget; rounding each axis up to whole cells can add one cell per axis.
+    budget = (round(cfg.node.max_publish_cells ** (1 / 3)) + 1) ** 3
+    assert 0 < access.box_cells(box[0], box[1], cfg.node.publish_resolution) <= budget
+    grid = access.grid_box(np.eye(4))
+    assert grid is not None
+    cells = access.box_cells(grid[0], grid[1], cfg.node.grid_resolution)  # the band's cells, as budgeted
+    assert 0 < cells <= 1.1 * cfg.node.max_publish_cells  # snapping x, y outwards to the lattice adds a few
+
+
 # ------------------------------------------------------------------------------------------- unpickling
 # Calls that may run code from a file, and the few places allowed to make them (with why).
 ALLOWED_UNSAFE_LOADS: dict[tuple[str, str], str] = {
