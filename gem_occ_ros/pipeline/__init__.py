@@ -92,7 +92,9 @@ class MappingPipeline:
         self.map_lock: threading.RLock = self._map.lock
         """Held while the map changes or is read: queries never see a half-integrated frame."""
         self._queue = FrameQueue(nc, realtime=realtime, counters=self._counters, map_access=self._map)
-        self._ingest = Ingest(config, tf=self.tf, counters=self._counters, push=self._queue.push, now=self._now)
+        self._ingest = Ingest(
+            config, tf=self.tf, counters=self._counters, push=self._queue.push, now=self._now, reset=self.reset
+        )
 
     def _now(self) -> float | None:
         return self._clock() if self.realtime else None

@@ -263,7 +263,6 @@ def test_stamp_backwards_reset_at_the_ingest():
     assert any("resetting the map" in w for w in warnings)
 
 
-@pytest.mark.xfail(reason="MappingPipeline does not pass reset=self.reset to Ingest yet (pipeline/__init__.py)")
 def test_stamp_backwards_reset_clears_the_map():
     p, warnings, _ = mapped(stamp_backwards="reset")
     send(p, messages(0, stamp=0.01 / 15))
