@@ -194,8 +194,10 @@ def read_map(path: str | Path) -> tuple[MapperConfig, dict[str, Any], dict[str, 
     """(stored configuration, header, arrays) of a map file; MapFormatError when it is not a valid map."""
     head, arrays = read_map_file(path)
     try:
+        if not isinstance(head.get("config"), dict):
+            raise TypeError(f"'config' is {type(head.get('config')).__name__}, not an object")
         cfg = MapperConfig.from_dict(head["config"])
-    except (ConfigError, KeyError, TypeError) as exc:
+    except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
     return cfg, head, arrays
 
@@ -233,6 +235,8 @@ def _memory_section(path: str | Path, head: dict[str, Any], cfg: MapperConfig) -
         if "hierarchy" in head and cfg.hierarchy.enabled:
             return "hierarchical", head["hierarchy"]
         state = head.get("state", {})
+        if not isinstance(state, dict) or not isinstance(head.get("counts", {}), dict):
+            raise MapFormatError(f"{path}: version 1 header's 'state' and 'counts' must be objects")
         return "flat", {"counts": head.get("counts", {}), "frames": state.get("frames", 0), **state}
     kind = head.get("memory")
     if kind not in ("flat", "hierarchical") or not isinstance(head.get("state"), dict):

@@ -209,7 +209,7 @@ class CompactGaussians:
         if self._arrays is not None:
             return self._arrays
         try:
-            with np.load(self.path) as z:  # type: ignore[arg-type]  # offload sets path whenever it drops _arrays
+            with np.load(self.path, allow_pickle=False) as z:  # type: ignore[arg-type]  # offload sets path whenever it drops _arrays
                 return {k: z[k] for k in z.files}
         except (OSError, ValueError) as exc:
             raise MapFormatError(f"{self.path}: cannot page in an offloaded submap: {exc}") from exc

@@ -128,13 +128,6 @@ def test_edited_headers_with_valid_checksums_give_only_map_format_errors(work, m
 V1_FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "maps_v1"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=(ValueError, AttributeError),
-    reason="found by the header fuzz: gem_occ_ros/mapper.py lets these out of load_map (read_map catches no "
-    "ValueError from MapperConfig.from_dict of a string 'config'; _memory_section calls .get on a version 1 'state' "
-    "that is not a mapping); remove this mark when mapper.py answers MapFormatError",
-)
 @pytest.mark.parametrize(
     ("fixture", "key", "value"), [("flat_v1", "config", "YF"), ("flat_v1", "state", 5.0), ("flat_v2", "config", "YF")]
 )

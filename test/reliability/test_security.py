@@ -155,9 +155,6 @@ ALLOWED_UNSAFE_LOADS: dict[tuple[str, str], str] = {
     ("gem_occ_ros/data/safe_pickle.py", "subclass of Unpickler RestrictedUnpickler"): (
         "find_class admits only numpy arrays and plain containers (tested below)"
     ),
-    ("gem_occ_ros/hierarchy/compact.py", "np.load without allow_pickle=False"): (
-        "numpy's default is allow_pickle=False (numpy >= 1.16.3), and the file is the node's own offloaded submap"
-    ),
 }
 
 
