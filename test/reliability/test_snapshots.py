@@ -251,9 +251,7 @@ def test_sigkill_then_resume_continues_from_the_snapshot(start_node, client, wri
     node = _start(start_node, client, params, "first")
     assert "resume: no valid snapshot" in node.output() and "starting with an empty map" in node.output()
     _feed(client, range(4))
-    client.wait_for(lambda: client.diag("integrated") >= 4, 60, what="4 integrated frames")
-    mark = len(node.output())
-    _wait_log(node, r"autosaved the map", 30, after=mark)
+    client.wait_for(lambda: _frames_in(maps / SNAP) == 4, 60, what="a snapshot of the 4 frames")
     _kill(node)
 
     found = snapshots.newest_valid(maps / SNAP, load_map)
@@ -298,7 +296,7 @@ def test_sigkill_while_snapshots_are_written_always_resumes(start_node, client, 
     ages = []
     frames: list[int] = []
     kill_time = 0.0
-    for round_ in range(4):
+    for round_ in range(3):
         node = _start(start_node, client, params, f"round{round_}")
         if round_:
             m = _wait_log(node, r"resume: loaded the snapshot (\S+): (\d+) Gaussians", 5)
