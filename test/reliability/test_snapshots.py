@@ -11,6 +11,8 @@ import os
 import random
 import re
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -202,6 +204,19 @@ def _start(start_node, client, params: Path, name: str):
     return node
 
 
+_KILLER = """
+import os, signal, sys, time
+folder, prefix, pid = sys.argv[1], sys.argv[2], int(sys.argv[3])
+deadline = time.monotonic() + 30
+while time.monotonic() < deadline:
+    if any(name.startswith(prefix) for name in os.listdir(folder)):
+        os.kill(pid, signal.SIGKILL)
+        sys.exit(0)
+sys.exit(1)
+"""
+"""SIGKILL the node (argv[3]) the moment a file named argv[2]... appears in argv[1]; exit 1 after 30 s."""
+
+
 def _kill(node) -> None:
     node.proc.send_signal(signal.SIGKILL)
     node.proc.wait(timeout=10)
@@ -318,18 +333,19 @@ def test_sigkill_while_snapshots_are_written_always_resumes(start_node, client, 
             pump()
             time.sleep(0.01)
         if round_ % 2:  # the moment a snapshot is being written: its staging or temporary file exists
-            deadline = time.monotonic() + 20
-            while not any(p.name.startswith(f".{SNAP}") for p in maps.iterdir()):
-                assert time.monotonic() < deadline, "never saw a snapshot being written"
+            # Watched by a process of its own: a write lasts milliseconds, shorter than a frame's publish here.
+            killer = subprocess.Popen([sys.executable, "-c", _KILLER, str(maps), f".{SNAP}", str(node.proc.pid)])
+            while killer.poll() is None:
                 pump()
-                time.sleep(0.001)
+                time.sleep(0.01)
+            assert killer.returncode == 0, "never saw a snapshot being written"
         else:
             until = time.monotonic() + rng.uniform(0.0, 3 * period)
             while time.monotonic() < until:
                 pump()
                 time.sleep(0.01)
         kill_time = time.time()
-        _kill(node)
+        _kill(node)  # already dead after the killer: waits for it
     node = _start(start_node, client, params, "last")
     m = _wait_log(node, r"resume: loaded the snapshot (\S+): ", 5)
     ages.append(kill_time - Path(m.group(1)).stat().st_mtime)
