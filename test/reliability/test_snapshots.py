@@ -209,12 +209,13 @@ import os, signal, sys, time
 folder, prefix, pid = sys.argv[1], sys.argv[2], int(sys.argv[3])
 deadline = time.monotonic() + 30
 while time.monotonic() < deadline:
-    if any(name.startswith(prefix) for name in os.listdir(folder)):
+    if any(name.startswith(".") and name.lstrip(".").startswith(prefix) for name in os.listdir(folder)):
         os.kill(pid, signal.SIGKILL)
         sys.exit(0)
 sys.exit(1)
 """
-"""SIGKILL the node (argv[3]) the moment a file named argv[2]... appears in argv[1]; exit 1 after 30 s."""
+"""SIGKILL the node (argv[3]) the moment a hidden file named .argv[2]... appears in argv[1] (the first is the
+temporary file of the staging write: its bytes are being written); exit 1 after 30 s."""
 
 
 def _kill(node) -> None:
@@ -334,7 +335,7 @@ def test_sigkill_while_snapshots_are_written_always_resumes(start_node, client, 
             time.sleep(0.01)
         if round_ % 2:  # the moment a snapshot is being written: its staging or temporary file exists
             # Watched by a process of its own: a write lasts milliseconds, shorter than a frame's publish here.
-            killer = subprocess.Popen([sys.executable, "-c", _KILLER, str(maps), f".{SNAP}", str(node.proc.pid)])
+            killer = subprocess.Popen([sys.executable, "-c", _KILLER, str(maps), SNAP, str(node.proc.pid)])
             while killer.poll() is None:
                 pump()
                 time.sleep(0.01)
