@@ -197,6 +197,18 @@ class BoxRoom:
         t = i / 15.0 if stamp is None else stamp
         return Observation(stamp=t, rgb=rgb, K=self.K, T_world_cam=T, depth=depth, semantic=labels)
 
+    def seen_surface(self, i: int, n: int, *, stride: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Probe points of frame ``i`` of ``n``: every ``stride``-th pixel's surface point (world frame, from the
+        exact depth), its label, and the point half-way along the same ray (seen free)."""
+        obs = self.observation(i, n)
+        T, K = obs.T_world_cam, self.K
+        v, u = np.mgrid[4 : self.height : stride, 4 : self.width : stride]
+        z = np.asarray(obs.depth)[v, u]
+        pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+        surface = pc @ T[:3, :3].T + T[:3, 3]
+        labels = np.asarray(obs.semantic)[v, u].ravel()
+        return surface, labels, T[:3, 3] + 0.5 * (surface - T[:3, 3])
+
     def ground_truth(self, points: np.ndarray, *, margin: float = 0.06) -> tuple[np.ndarray, np.ndarray]:
         """Expected (state, label) at points: OCCUPIED within ``margin`` of a surface, FREE inside, else UNKNOWN.
 

@@ -152,15 +152,10 @@ N = 8
 SNAP = "autosave.gemocc"
 
 
-def _probes(i: int, stride: int = 12) -> np.ndarray:
+def _probes(i: int) -> np.ndarray:
     """Surface points seen by frame i and points half-way along the same rays."""
-    obs = ROOM.observation(i, N)
-    T, K = obs.T_world_cam, ROOM.K
-    v, u = np.mgrid[4 : ROOM.height : stride, 4 : ROOM.width : stride]
-    z = obs.depth[v, u]
-    pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
-    surf = pc @ T[:3, :3].T + T[:3, 3]
-    return np.concatenate([surf, T[:3, 3] + 0.5 * (surf - T[:3, 3])])
+    surface, _, midway = ROOM.seen_surface(i, N)
+    return np.concatenate([surface, midway])
 
 
 PROBES = np.concatenate([_probes(1), _probes(6)])

@@ -59,12 +59,7 @@ N = 6
 
 def probe_surface(i: int) -> np.ndarray:
     """Surface points seen by frame i (a coarse pixel grid back-projected with the true depth)."""
-    obs = ROOM.observation(i, N)
-    v, u = np.mgrid[4 : ROOM.height : 12, 4 : ROOM.width : 12]
-    z = obs.depth[v, u]
-    K, T = ROOM.K, obs.T_world_cam
-    pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
-    return pc @ T[:3, :3].T + T[:3, 3]
+    return ROOM.seen_surface(i, N)[0]
 
 
 def start_and_wait(

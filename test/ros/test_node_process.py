@@ -23,15 +23,9 @@ ROOM = BoxRoom(width=160, height=120)
 N = 8
 
 
-def probes(i: int, stride: int = 12):
+def probes(i: int):
     """Surface points seen by frame i (with their labels) and points half-way along the same rays."""
-    obs = ROOM.observation(i, N)
-    T, K = obs.T_world_cam, ROOM.K
-    v, u = np.mgrid[4 : ROOM.height : stride, 4 : ROOM.width : stride]
-    z = obs.depth[v, u]
-    pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
-    surf = pc @ T[:3, :3].T + T[:3, 3]
-    return surf, obs.semantic[v, u].ravel(), T[:3, 3] + 0.5 * (surf - T[:3, 3])
+    return ROOM.seen_surface(i, N)
 
 
 # The client publishes reliably; a reliable subscription recovers what a busy node or late discovery would lose.
