@@ -146,10 +146,11 @@ def query_latency(client: Any, points: np.ndarray = QUERY_POINTS, timeout: float
 
 @dataclass
 class StormResult:
-    """Outcome of :func:`storm`: per-call latencies (s) of the answered calls, and the failures."""
+    """Outcome of :func:`storm`: per-call latencies (s) of the answered calls, the failures, the resends."""
 
     latencies: list[float] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
+    resent: int = 0
     seconds: float = 0.0
 
     @property
@@ -161,6 +162,7 @@ class StormResult:
         return {
             "calls": self.calls,
             "failures": len(self.failures),
+            "resent": self.resent,
             "seconds": round(self.seconds, 3),
             "p50_ms": round(1e3 * float(np.percentile(lat, 50)), 1),
             "p99_ms": round(1e3 * float(np.percentile(lat, 99)), 1),
@@ -169,44 +171,77 @@ class StormResult:
 
 
 def storm(
-    context: Any, *, clients: int, calls: int, points: np.ndarray = QUERY_POINTS, timeout: float = 30.0
+    context: Any,
+    *,
+    clients: int,
+    calls: int,
+    points: np.ndarray = QUERY_POINTS,
+    timeout: float = 30.0,
+    resend_after: float | None = None,
 ) -> StormResult:
     """``clients`` threads, each with its own rclpy node, client and executor, make ``calls`` calls at once.
 
-    Each thread fires its calls back to back (the next after the answer); all start together at a barrier.
+    Each thread waits for the service, then fires its calls back to back (the next after the answer); all
+    start together at a barrier. A just-created client can lose a request or its answer while DDS matches
+    its endpoints (``wait_for_service`` sees the service, not this client's match), so a call unanswered
+    after ``resend_after`` s (default ``timeout / 2``: one resend) is sent again, the earlier request still
+    awaited. A call fails when the node answers ``success=false`` or nothing answers within ``timeout`` s of
+    its first send;
+    its latency runs from the first send to the first answer.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.task import Future
 
     from gem_occ_interfaces.srv import QueryOccupancy
+    from gem_occ_ros.ros.qos import service_qos
 
     result = StormResult()
     lock = threading.Lock()
     barrier = threading.Barrier(clients + 1)
     req = _request(points)
+    resend = timeout / 2.0 if resend_after is None else resend_after
+
+    def call(cli: Any, executor: Any) -> tuple[Any, float, int]:
+        first = Future()  # done with the first answer to any of the sends
+
+        def send() -> Any:
+            fut = cli.call_async(req)
+            fut.add_done_callback(lambda f: None if first.done() else first.set_result(f.result()))
+            return fut
+
+        t0 = time.perf_counter()
+        futures = [send()]
+        while not first.done() and (left := timeout - (time.perf_counter() - t0)) > 0:
+            executor.spin_until_future_complete(first, timeout_sec=min(resend, left))
+            if not first.done() and timeout - (time.perf_counter() - t0) > 0:
+                futures.append(send())
+        dt = time.perf_counter() - t0
+        for f in futures:
+            if not f.done():
+                cli.remove_pending_request(f)
+        return (first.result() if first.done() else None), dt, len(futures) - 1
 
     def run(k: int) -> None:
         node = rclpy.create_node(f"gem_occ_storm_{k}", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         try:
-            cli = node.create_client(QueryOccupancy, "gem_occ/query_occupancy")
+            # The node's service profile: the clients of one context share a participant, and the default
+            # response history (10) of each overflows with the answers to the others.
+            cli = node.create_client(QueryOccupancy, "gem_occ/query_occupancy", qos_profile=service_qos())
             ready = cli.wait_for_service(timeout_sec=timeout)
             barrier.wait(timeout=timeout + 10.0)
             for _ in range(calls):
                 if not ready:
                     with lock:
-                        result.failures.append("service not discovered")
+                        result.failures.append(f"service not discovered within {timeout} s")
                     continue
-                t0 = time.perf_counter()
-                fut = cli.call_async(req)
-                executor.spin_until_future_complete(fut, timeout_sec=timeout)
-                dt = time.perf_counter() - t0
-                resp = fut.result() if fut.done() else None
+                resp, dt, resent = call(cli, executor)
                 with lock:
+                    result.resent += resent
                     if resp is None:
-                        cli.remove_pending_request(fut)
-                        result.failures.append(f"no answer within {timeout} s")
+                        result.failures.append(f"no answer within {timeout} s ({resent} resends)")
                     elif not resp.success or len(resp.state) != len(points):
                         result.failures.append(f"success=false: {resp.message}")
                     else:
@@ -346,8 +381,17 @@ def soak(
             samples.append(row)
             log(json.dumps(row))
             if now >= next_burst:
+                before = rss_mb(proc.pid)
                 res = storm(ctx, clients=clients, calls=calls)
-                storms.append({"t_s": round(time.monotonic() - t0, 1), **res.summary()})
+                storms.append(
+                    {
+                        "t_s": round(time.monotonic() - t0, 1),
+                        **res.summary(),
+                        "rss_before_mb": round(before, 1),
+                        "rss_after_mb": round(rss_mb(proc.pid), 1),
+                        "why": sorted(set(res.failures)),
+                    }
+                )
                 log(f"storm: {storms[-1]}")
                 next_burst = time.monotonic() + burst_period
         feeder.stop()
@@ -363,6 +407,7 @@ def soak(
             "rss_after_warmup_min_mb": min(warm),
             "rss_after_warmup_max_mb": max(warm),
             "rss_growth_after_warmup": round(max(warm) / min(warm) - 1.0, 4),
+            **_after_first_storm(samples, storms),
             "rss_max_mb": max(rss),
             "query_ms_max": max(s["query_ms"] for s in samples),
             "query_ms_p50": float(np.median([s["query_ms"] for s in samples])),
@@ -381,6 +426,22 @@ def soak(
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+def _after_first_storm(samples: list[dict[str, Any]], storms: list[dict[str, Any]]) -> dict[str, float]:
+    """RSS from the end of the first storm on: the node's working size once it has answered a storm.
+
+    A storm (new DDS endpoints, 20 answers in flight at once, the service's request and response histories
+    filled) raises the node's RSS once; the allocator keeps those pages for the next storm.
+    """
+    after = [s["rss_mb"] for s in samples if storms and s["t_s"] >= storms[0]["t_s"]]
+    if not after:
+        return {}
+    return {
+        "rss_after_first_storm_min_mb": min(after),
+        "rss_after_first_storm_max_mb": max(after),
+        "rss_growth_after_first_storm": round(max(after) / min(after) - 1.0, 4),
+    }
 
 
 def markdown(result: dict[str, Any]) -> str:

@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from builtin_interfaces.msg import Time
 
     from gem_occ_ros.mapper import Mapper
-from gem_occ_ros.ros.qos import grid_qos, input_qos, map_output_qos, tf_qos, tf_static_qos
+from gem_occ_ros.ros.qos import grid_qos, input_qos, map_output_qos, service_qos, tf_qos, tf_static_qos
 from gem_occ_ros.ros.services import MapServices, resolve_map_path, service_callback
 from gem_occ_ros.sync import INPUT_ORDER
 
@@ -182,7 +182,11 @@ class GemOccNode(Node):
         ):
             # Every callback answers: an unexpected error is logged with its traceback and answered success=false.
             srv = self.create_service(
-                srv_type, f"gem_occ/{name}", service_callback(name, answer, log), callback_group=self._srv_group
+                srv_type,
+                f"gem_occ/{name}",
+                service_callback(name, answer, log),
+                qos_profile=service_qos(),
+                callback_group=self._srv_group,
             )
             services.append(srv.service_name)
 

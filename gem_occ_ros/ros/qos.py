@@ -6,7 +6,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from gem_occ_ros.node_config import NodeConfig
 
-__all__ = ["grid_qos", "input_qos", "map_output_qos", "tf_qos", "tf_static_qos"]
+__all__ = ["SERVICE_DEPTH", "grid_qos", "input_qos", "map_output_qos", "service_qos", "tf_qos", "tf_static_qos"]
+
+SERVICE_DEPTH = 100
+"""Requests a service holds while it answers one at a time: the rmw default of 10 drops the oldest waiting
+request when more than 10 clients call at once (the caller never gets an answer)."""
 
 
 def input_qos(cfg: NodeConfig) -> QoSProfile:
@@ -50,4 +54,14 @@ def tf_static_qos() -> QoSProfile:
         depth=100,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def service_qos() -> QoSProfile:
+    """The map services: reliable, volatile, a request history of :data:`SERVICE_DEPTH`."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=SERVICE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
     )
