@@ -5,9 +5,11 @@ Everything stays on this host, in the test run's own domain (test/conftest.py).
 
 Figures behind the bounds (this 2-core shared machine, box room 320x240, default parameters): processing rate
 ~18 Hz (55 ms per frame at a gentle rate), ~11 Hz integrated under a 45 Hz input; a 1000-point query under
-overload 50..1200 ms; a storm of 10 clients x 20 calls answered every call, slowest 4.7 s (the service group
-answers one query at a time), integration during it at ~70 % of its rate before; RSS within +-6 % of its level
-after warm-up. The bounds leave a margin of 3..4x for a loaded CI machine.
+overload 50..1200 ms; a storm of 20 clients x 10 calls (tools/soak.py) answered every call, slowest 9.2 s on
+a loaded machine (the service group answers one query at a time, so a call waits for up to 19 ahead of it;
+in CI, where a query takes up to 0.6 s, 12 clients x 5 calls),
+integration during it at ~70 % of its rate before; RSS within +-6 % of its level after warm-up. The bounds leave
+a margin of 2..4x for a loaded CI machine.
 """
 
 from __future__ import annotations
@@ -33,14 +35,17 @@ sys.modules[_spec.name] = soak  # dataclasses look their module up there
 _spec.loader.exec_module(soak)
 
 FACTOR = 2.5  # input rate / processing rate
-OVERLOAD_S = 25.0
-WARM_UP_S = 8.0
+OVERLOAD_S = 30.0
+WARM_UP_S = 15.0
 """RSS is judged after this much overload: by then the queue and the DDS histories are full, the 24 poses have
-been integrated at least once (the map stops growing), and the allocator's pools have reached their working size."""
+been integrated at least once (the map stops growing), and the allocator's pools have reached their working size
+(at a 50 Hz input RSS climbs for 15..20 s: 390 -> 440 MB, then holds)."""
 RSS_BAND = 0.10  # every sample after warm-up within +-10 % of their median
 QUERY_BOUND_S = 5.0  # one 1000-point query under overload
-STORM_CLIENTS, STORM_CALLS = 10, 10
-STORM_CALL_BOUND_S = 15.0  # any one call of the storm
+STORM_CLIENTS, STORM_CALLS = 12, 5
+"""More clients than the rmw's default service history of 10: each call is answered (none dropped)."""
+STORM_CALL_BOUND_S = 20.0  # any one call of the storm: 12 queries wait in line, answered one at a time
+STORM_RESEND_S = 15.0  # a resend only for a call surely lost: resends of slow calls lengthen the line
 STORM_RATE_FLOOR = 0.25  # integrated frames/s during the storm over the rate before it
 INTEGRATE_MS_BOUND = 5000.0  # the slowest integrate /diagnostics reports during the storm
 
@@ -79,7 +84,13 @@ def test_overload_memory_queries_drops_and_storm(write_params, start_node, clien
     time.sleep(4.0)
     before_hz = (client.diag("integrated") - before_n) / (time.monotonic() - before_t)
     n0, s0 = client.diag("integrated"), time.monotonic()
-    result = soak.storm(rclpy_context, clients=STORM_CLIENTS, calls=STORM_CALLS, timeout=STORM_CALL_BOUND_S)
+    result = soak.storm(
+        rclpy_context,
+        clients=STORM_CLIENTS,
+        calls=STORM_CALLS,
+        timeout=STORM_CALL_BOUND_S,
+        resend_after=STORM_RESEND_S,
+    )
     storm_hz = (client.diag("integrated") - n0) / (time.monotonic() - s0)
     integrate_ms_max = client.diag("integrate_ms_max")
     feeder.stop()
