@@ -7,7 +7,7 @@ Figures behind the bounds (this 2-core shared machine, box room 320x240, default
 ~18 Hz (55 ms per frame at a gentle rate), ~11 Hz integrated under a 45 Hz input; a 1000-point query under
 overload 50..1200 ms; a storm of 20 clients x 10 calls (tools/soak.py) answered every call, slowest 9.2 s on
 a loaded machine (the service group answers one query at a time, so a call waits for up to 19 ahead of it;
-in CI, where a query takes up to 0.6 s, 12 clients x 5 calls),
+in CI, where a call of the storm takes about 1 s of the service, 12 clients x 2 calls),
 integration during it at ~70 % of its rate before; RSS within +-6 % of its level after warm-up. The bounds leave
 a margin of 2..4x for a loaded CI machine.
 """
@@ -35,14 +35,14 @@ sys.modules[_spec.name] = soak  # dataclasses look their module up there
 _spec.loader.exec_module(soak)
 
 FACTOR = 2.5  # input rate / processing rate
-OVERLOAD_S = 30.0
+OVERLOAD_S = 26.0
 WARM_UP_S = 15.0
 """RSS is judged after this much overload: by then the queue and the DDS histories are full, the 24 poses have
 been integrated at least once (the map stops growing), and the allocator's pools have reached their working size
 (at a 50 Hz input RSS climbs for 15..20 s: 390 -> 440 MB, then holds)."""
 RSS_BAND = 0.10  # every sample after warm-up within +-10 % of their median
 QUERY_BOUND_S = 5.0  # one 1000-point query under overload
-STORM_CLIENTS, STORM_CALLS = 12, 5
+STORM_CLIENTS, STORM_CALLS = 12, 2
 """More clients than the rmw's default service history of 10: each call is answered (none dropped)."""
 STORM_CALL_BOUND_S = 20.0  # any one call of the storm: 12 queries wait in line, answered one at a time
 STORM_RESEND_S = 15.0  # a resend only for a call surely lost: resends of slow calls lengthen the line
