@@ -12,13 +12,22 @@ from gem_occ_ros.labels import CLASS_COLORS, CLASS_IDS
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "gem_occ.yaml"
 
 
-def reliable_config(path: Path) -> Path:
+def reliable_config(path: Path, *, pose_speed_check: bool = True) -> Path:
     """config/gem_occ.yaml with reliable camera inputs: the bag is offered reliably, so no frame is lost in
-    transport and the counts the tests check are the node's, not the network's."""
+    transport and the counts the tests check are the node's, not the network's.
+
+    ``pose_speed_check=False`` turns ``node.max_pose_speed`` off: a demo of a few frames spreads the simulator's
+    whole camera path over them, so the camera jumps metres between frames 0.1 s apart (over 20 m/s), which the
+    node rightly rejects as pose jumps.
+    """
     text = CONFIG.read_text()
-    line = "input_reliability: best_effort"
-    assert text.count(line) == 1, f"{CONFIG} has no single '{line}'"
-    path.write_text(text.replace(line, "input_reliability: reliable"))
+    edits = [("input_reliability: best_effort", "input_reliability: reliable")]
+    if not pose_speed_check:
+        edits.append(("max_pose_speed: 10.0", "max_pose_speed: 0.0"))
+    for old, new in edits:
+        assert text.count(old) == 1, f"{CONFIG} has no single '{old}'"
+        text = text.replace(old, new)
+    path.write_text(text)
     return path
 
 

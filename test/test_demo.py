@@ -22,7 +22,7 @@ MIN_IOU, MIN_MIOU, MIN_IOU_OBSERVED, MIN_POINT_ACCURACY = 0.65, 0.65, 0.4, 0.9
 
 def test_demo_end_to_end(tmp_path, ros_env):
     out = tmp_path / "demo"
-    config = reliable_config(tmp_path / "gem_occ.yaml")
+    config = reliable_config(tmp_path / "gem_occ.yaml", pose_speed_check=False)
     cmd = [sys.executable, "-m", "gem_occ_ros.cli", "demo", "--scene", "room", "--frames", str(FRAMES),
            "--width", "160", "--height", "120", "--config", str(config), "--out", str(out)]  # fmt: skip
     proc = subprocess.run(cmd, env=ros_env, capture_output=True, text=True, timeout=400)
