@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -23,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gem_occ_ros.errors import DataError
-from gem_occ_ros.ros.environment import local_ros_environment, use_local_transport
+from gem_occ_ros.ros.environment import local_ros_environment, stop_process, use_local_transport
 
 if TYPE_CHECKING:
     from gem_occ_ros.mapper import Mapper
@@ -100,17 +99,6 @@ class _Steps:
     @property
     def total(self) -> float:
         return time.perf_counter() - self._t0
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode)
 
 
 def _sample_points(gt: Any, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -263,7 +251,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         if client is not None:
             client.close()
         rclpy.try_shutdown(context=ctx)
-        node_rc = _stop(node)
+        node_rc = stop_process(node, timeout=20.0)
         node_log.close()
     map_path = out / "maps" / "demo.gemocc"
     with step("metrics against the simulator's ground truth, picture"):

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -38,6 +37,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 import msg_adapters as ma  # noqa: E402
+from gem_occ_ros.ros.environment import stop_process  # noqa: E402
 from gem_occ_ros.ros.feed import BoxRoom, frame_messages  # noqa: E402
 from gem_occ_ros.sync import PUBLISH_ORDER  # noqa: E402
 
@@ -419,13 +419,7 @@ def soak(
     finally:
         client.close()
         rclpy.try_shutdown(context=ctx)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_process(proc)
 
 
 def _after_first_storm(samples: list[dict[str, Any]], storms: list[dict[str, Any]]) -> dict[str, float]:

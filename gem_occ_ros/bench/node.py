@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import subprocess
 import sys
 import tempfile
@@ -22,7 +21,7 @@ import numpy as np
 
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.errors import GemOccError
-from gem_occ_ros.ros.environment import local_ros_environment, use_local_transport
+from gem_occ_ros.ros.environment import local_ros_environment, stop_process, use_local_transport
 
 __all__ = ["add_arguments", "main", "run"]
 
@@ -129,13 +128,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if client is not None:
                 client.close()
             rclpy.try_shutdown(context=ctx)
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_process(proc)
             if args.log is not None:
                 args.log.parent.mkdir(parents=True, exist_ok=True)
                 args.log.write_text(log.read_text(errors="replace"))

@@ -7,12 +7,14 @@ network or the user's own domain, so both take their environment from :func:`loc
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import sys
 from pathlib import Path
 
 from gem_occ_ros.errors import DataError
 
-__all__ = ["DOMAIN_ENV", "fastdds_profile", "local_ros_environment", "use_local_transport"]
+__all__ = ["DOMAIN_ENV", "fastdds_profile", "local_ros_environment", "stop_process", "use_local_transport"]
 
 DOMAIN_ENV = "GEM_OCC_DOMAIN_ID"
 """Set it to choose the domain id of a demo or node bench; otherwise one is derived from the process id."""
@@ -64,3 +66,15 @@ def use_local_transport(env: dict[str, str]) -> int:
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
         os.environ[key] = env[key]
     return int(env["ROS_DOMAIN_ID"])
+
+
+def stop_process(proc: subprocess.Popen[bytes], *, timeout: float = 30.0) -> int:
+    """End a node the command started: SIGINT (the node saves and shuts down cleanly), SIGKILL after ``timeout``."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
