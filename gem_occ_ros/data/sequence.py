@@ -8,6 +8,7 @@ See ``docs/hiocc_format.md``. A sequence is a folder::
     semantic/000000.png            uint8 labels (optional)
     targets/000000.npz             sparse [i, j, k, l] target + visibility / validity masks (optional)
     scene_gt.npz                   scene-level semantic voxels + room ids (optional)
+    meta.json "eval_grid"          the evaluation grid (origin, voxel_size, shape; optional)
     scene.json                     procedural scene description (simulator only; exact GT at any resolution)
 """
 
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from gem_occ_ros.data.grid import SceneGT
+from gem_occ_ros.data.grid import GridSpec, SceneGT
 from gem_occ_ros.data.scene import Scene
 from gem_occ_ros.data.targets import Target, TargetSpec
 from gem_occ_ros.errors import DataError, InputError
@@ -31,6 +32,7 @@ from gem_occ_ros.types import Observation, ObservationGroup
 
 __all__ = [
     "DEPTH_SCALE",
+    "EVAL_VOXEL",
     "FORMAT_VERSION",
     "HIOccSequence",
     "SequenceWriter",
@@ -42,6 +44,8 @@ __all__ = [
 FORMAT_VERSION = 1
 DEPTH_SCALE = 1000.0
 """Depth PNG units per metre (millimetres)."""
+EVAL_VOXEL = 0.05
+"""Voxel size (m) of the evaluation grid of a sequence that does not store one."""
 
 CONVENTIONS = {
     "pose": "T_world_cam: 4x4 camera-to-world, camera = OpenCV optical frame (x right, y down, z forward)",
@@ -237,6 +241,25 @@ class HIOccSequence:
             raise DataError(f"stored scene GT at {gt.grid.voxel_size} m cannot give {voxel_size} m")
         return gt.downsample(f)
 
+    def eval_grid(self) -> GridSpec:
+        """The grid maps of this sequence are scored on (``docs/evaluation.md``).
+
+        ``meta.json``'s ``eval_grid`` when present; else the stored scene ground truth's grid; else the
+        scene's bounds at 0.05 m.
+
+        Raises:
+            DataError: the sequence has neither an evaluation grid nor scene ground truth.
+        """
+        for key in ("eval_grid", "scene_gt_grid"):
+            if self.meta.get(key):
+                return GridSpec.from_dict(self.meta[key])
+        if self.meta.get("scene_gt"):
+            return SceneGT.load(self.root / self.meta["scene_gt"]).grid
+        scene = self.scene()
+        if scene is None:
+            raise DataError(f"{self.root}: sequence has no evaluation grid and no scene ground truth")
+        return scene.voxelize(EVAL_VOXEL).grid
+
     @property
     def rooms(self) -> list[dict]:
         """Room records (id, kind, floor, lo, hi, name) when known."""
@@ -356,6 +379,10 @@ class SequenceWriter:
         gt.save(self.root / "scene_gt.npz")
         self.meta["scene_gt"] = "scene_gt.npz"
         self.meta["scene_gt_grid"] = gt.grid.to_dict()
+
+    def set_eval_grid(self, grid: GridSpec) -> None:
+        """Store the grid maps of this sequence are scored on."""
+        self.meta["eval_grid"] = grid.to_dict()
 
     def close(self) -> None:
         """Write ``meta.json`` (atomically)."""

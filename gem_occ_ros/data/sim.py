@@ -337,7 +337,9 @@ def simulate(
         writer.meta["cameras"] = ["camera"]
     with writer:
         writer.set_scene(sc)
-        writer.set_scene_gt(sc.voxelize(gt_voxel))
+        scene_gt = sc.voxelize(gt_voxel)
+        writer.set_scene_gt(scene_gt)
+        writer.set_eval_grid(scene_gt.grid)
         gen = iter_frames(
             sc,
             seed,

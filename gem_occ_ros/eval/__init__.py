@@ -1,0 +1,1 @@
+"""Evaluation: surface ground truth under the target construction's visibility masks, and map scores."""
