@@ -112,6 +112,8 @@ gem_occ:
       diagnostics_period: 1.0      # s
       warn_period: 5.0             # s between repeats of one warning
       max_query_cells: 4000000     # query_occupancy refuses larger requests
+      max_waiting_queries: 16      # query_occupancy calls in line; more are answered "busy" at once
+      query_wait_timeout: 10.0     # s a call may wait for its turn before it is answered "busy"
       autosave_period: 0.0         # s; 0 = never
       autosave_on_shutdown: false
       autosave_path: autosave.gemocc   # relative to map_dir

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "DataError", "GemOccError", "InputError", "MapFormatError", "WeightsError"]
+__all__ = ["BusyError", "ConfigError", "DataError", "GemOccError", "InputError", "MapFormatError", "WeightsError"]
 
 
 class GemOccError(Exception):
@@ -27,3 +27,7 @@ class DataError(GemOccError):
 
 class WeightsError(GemOccError):
     """A predictor weights file is missing, of the wrong version, or has the wrong shapes."""
+
+
+class BusyError(GemOccError):
+    """A request was refused because the node is busy with others; calling again later can succeed."""

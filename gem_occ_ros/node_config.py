@@ -130,6 +130,19 @@ class NodeConfig(ConfigSection):
     max_query_cells: int = param(
         4_000_000, "query_occupancy refuses requests of more points or box cells than this", min=1
     )
+    max_waiting_queries: int = param(
+        16,
+        "query_occupancy calls in line at once (answered one at a time); more are answered success=false "
+        "'busy' at once",
+        min=1,
+        max=256,
+    )
+    query_wait_timeout: float = param(
+        10.0,
+        "A query_occupancy call that has waited this many seconds for its turn is answered success=false 'busy'",
+        min=0.1,
+        max=3600.0,
+    )
     autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
     autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
     autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")

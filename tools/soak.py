@@ -146,22 +146,28 @@ def query_latency(client: Any, points: np.ndarray = QUERY_POINTS, timeout: float
 
 @dataclass
 class StormResult:
-    """Outcome of :func:`storm`: per-call latencies (s) of the answered calls, the failures, the resends."""
+    """Outcome of :func:`storm`: per-call latencies (s) of the calls answered with the map and of those answered
+    "busy" (the node's query line full, or a call's wait past ``node.query_wait_timeout``), the failures (no
+    answer, or another refusal), the resends."""
 
     latencies: list[float] = field(default_factory=list)
+    busy_latencies: list[float] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
     resent: int = 0
     seconds: float = 0.0
 
     @property
     def calls(self) -> int:
-        return len(self.latencies) + len(self.failures)
+        return len(self.latencies) + len(self.busy_latencies) + len(self.failures)
 
     def summary(self) -> dict[str, float]:
         lat = np.array(self.latencies) if self.latencies else np.zeros(1)
+        busy = np.array(self.busy_latencies) if self.busy_latencies else np.zeros(1)
         return {
             "calls": self.calls,
             "failures": len(self.failures),
+            "busy": len(self.busy_latencies),
+            "busy_max_ms": round(1e3 * float(busy.max()), 1),
             "resent": self.resent,
             "seconds": round(self.seconds, 3),
             "p50_ms": round(1e3 * float(np.percentile(lat, 50)), 1),
@@ -185,8 +191,9 @@ def storm(
     start together at a barrier. A just-created client can lose a request or its answer while DDS matches
     its endpoints (``wait_for_service`` sees the service, not this client's match), so a call unanswered
     after ``resend_after`` s (default ``timeout / 2``: one resend) is sent again, the earlier request still
-    awaited. A call fails when the node answers ``success=false`` or nothing answers within ``timeout`` s of
-    its first send;
+    awaited. A call answered ``success=false`` "busy: ..." is counted apart (the node answered at once that its
+    query line is full); a call fails when the node answers another ``success=false`` or nothing answers
+    within ``timeout`` s of its first send;
     its latency runs from the first send to the first answer.
     """
     import rclpy
@@ -242,6 +249,8 @@ def storm(
                     result.resent += resent
                     if resp is None:
                         result.failures.append(f"no answer within {timeout} s ({resent} resends)")
+                    elif not resp.success and resp.message.startswith("busy:"):
+                        result.busy_latencies.append(dt)  # answered: the node's line was full or too slow
                     elif not resp.success or len(resp.state) != len(points):
                         result.failures.append(f"success=false: {resp.message}")
                     else:

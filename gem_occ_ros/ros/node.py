@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -43,6 +43,7 @@ from gem_occ_ros import snapshots
 from gem_occ_ros.config import NODE_NAME, MapperConfig
 from gem_occ_ros.errors import ConfigError, GemOccError
 from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.pipeline.query_gate import QueryGate
 from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
 from gem_occ_ros.ros.params import check_changes, declare_config
@@ -80,6 +81,9 @@ def camera_input_topics(cfg: MapperConfig, index: int) -> list[tuple[str, str, t
     return [(stream, *entry) for stream in INPUT_ORDER if (entry := by_stream[stream]) is not None]
 
 
+_OTHER_GROUP_THREADS = 4  # inputs, save/load/reset, outputs, diagnostics: one thread each
+
+
 class GemOccNode(Node):
     """The mapper node: parameters, inputs, worker, outputs, services.
 
@@ -102,7 +106,11 @@ class GemOccNode(Node):
         self.map_dir = Path(cfg.map_dir).expanduser().resolve()
         self.pipeline = MappingPipeline(cfg, mapper=mapper, on_warning=self.get_logger().warning)
         self.map_services = MapServices(
-            self.pipeline, map_dir=self.map_dir, max_query_cells=nc.max_query_cells, logger=self.get_logger()
+            self.pipeline,
+            map_dir=self.map_dir,
+            max_query_cells=nc.max_query_cells,
+            gate=QueryGate(max_waiting=nc.max_waiting_queries, max_wait=nc.query_wait_timeout),
+            logger=self.get_logger(),
         )
         self._diag = DiagnosticsReporter(NODE_NAME)
         self._published_version = -1
@@ -123,6 +131,9 @@ class GemOccNode(Node):
         # Callback groups: inputs (cheap, sequential), services, and outputs can run at the same time.
         self._inputs = MutuallyExclusiveCallbackGroup()
         self._srv_group = MutuallyExclusiveCallbackGroup()
+        # Queries wait in map_services.gate, not in the executor: each waiting call holds one executor thread,
+        # so the executor has a thread for every place in the line besides those of the other groups.
+        self._query_group = ReentrantCallbackGroup()
         self._out_group = MutuallyExclusiveCallbackGroup()
         self._diag_group = MutuallyExclusiveCallbackGroup()  # never starved by a slow cloud
 
@@ -174,11 +185,11 @@ class GemOccNode(Node):
 
         s, log = self.map_services, self.get_logger()
         services = []
-        for srv_type, name, answer in (
-            (QueryOccupancy, "query_occupancy", s.query),
-            (SaveMap, "save_map", s.save),
-            (LoadMap, "load_map", s.load),
-            (Trigger, "reset", s.reset),
+        for srv_type, name, answer, group in (
+            (QueryOccupancy, "query_occupancy", s.query, self._query_group),
+            (SaveMap, "save_map", s.save, self._srv_group),
+            (LoadMap, "load_map", s.load, self._srv_group),
+            (Trigger, "reset", s.reset, self._srv_group),
         ):
             # Every callback answers: an unexpected error is logged with its traceback and answered success=false.
             srv = self.create_service(
@@ -186,7 +197,7 @@ class GemOccNode(Node):
                 f"gem_occ/{name}",
                 service_callback(name, answer, log),
                 qos_profile=service_qos(),
-                callback_group=self._srv_group,
+                callback_group=group,
             )
             services.append(srv.service_name)
 
@@ -294,10 +305,15 @@ class GemOccNode(Node):
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics from the pipeline counters."""
         lat = list(self.map_services.query_latencies)
+        gate = self.map_services.gate.counts()
         extra = {
             "query_ms_last": 1e3 * lat[-1] if lat else 0.0,
             "query_ms_max": 1e3 * max(lat) if lat else 0.0,
-            "queries": len(lat),
+            "queries": gate.admitted,
+            "queries_waiting": gate.waiting,
+            "queries_busy.line_full": gate.refused_full,
+            "queries_busy.wait_timeout": gate.refused_timeout,
+            "query_wait_ms_max": 1e3 * gate.max_wait_s,
         }
         stats = self.pipeline.stats()
         msg = self._diag.build(stats, time.monotonic(), stamp=self.get_clock().now().to_msg(), extra=extra)
@@ -354,6 +370,12 @@ class GemOccNode(Node):
         return True
 
     # ---------------------------------------------------------------- shutdown
+    @property
+    def executor_threads(self) -> int:
+        """Threads the executor needs: one per place in the query line, and the other groups' (inputs, the other
+        services, outputs, diagnostics) besides them, so a full line never holds back a frame or a cloud."""
+        return _OTHER_GROUP_THREADS + self.config.node.max_waiting_queries
+
     def shutdown(self) -> None:
         """Stop the worker (the frame in flight finishes), drop queued frames (counted), autosave if configured."""
         self._stop.set()
@@ -388,7 +410,7 @@ def main(args: list[str] | None = None) -> int:
         print(f"gem_occ_node: error: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = MultiThreadedExecutor(num_threads=node.executor_threads)
     executor.add_node(node)
     try:
         # spin_once with a timeout (not spin()): the main thread returns to Python often enough to see the flag.

@@ -24,6 +24,7 @@ from gem_occ_interfaces.srv import LoadMap, QueryOccupancy, SaveMap
 from gem_occ_ros.errors import GemOccError, InputError
 from gem_occ_ros.map_paths import resolve_map_path
 from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.pipeline.query_gate import QueryGate
 
 if TYPE_CHECKING:
     from rclpy.impl.rcutils_logger import RcutilsLogger
@@ -98,15 +99,23 @@ class MapServices:
         pipeline: The node's pipeline.
         map_dir: Folder of save_map / load_map.
         max_query_cells: Largest number of points or box cells one query may ask for.
+        gate: The line queries wait in for the map (checked requests only: a refused one never waits).
         logger: rclpy logger (info / warning).
     """
 
     def __init__(
-        self, pipeline: MappingPipeline, *, map_dir: Path, max_query_cells: int, logger: RcutilsLogger
+        self,
+        pipeline: MappingPipeline,
+        *,
+        map_dir: Path,
+        max_query_cells: int,
+        gate: QueryGate,
+        logger: RcutilsLogger,
     ) -> None:
         self.pipeline = pipeline
         self.map_dir = map_dir
         self.max_query_cells = max_query_cells
+        self.gate = gate
         self.log = logger
         self.query_latencies: list[float] = []
 
@@ -135,7 +144,8 @@ class MapServices:
             pts = np.array([(p.x, p.y, p.z) for p in req.points], dtype=np.float64)
             if not np.all(np.isfinite(pts)):
                 raise InputError("points: contain NaN or inf")
-            r = self.pipeline.query(pts, frame_id=frame, stamp_ns=stamp)
+            with self.gate.turn():
+                r = self.pipeline.query(pts, frame_id=frame, stamp_ns=stamp)
             res.grid_shape = np.zeros(3, dtype=np.uint32)
             res.message = f"{n} points"
         else:
@@ -150,7 +160,8 @@ class MapServices:
                     f"box of {_count(cells)} cells at {resolution} m exceeds the limit of {self.max_query_cells} "
                     "(node.max_query_cells): use a coarser resolution or a smaller box"
                 )
-            shape, r = self.pipeline.query_box(lo, hi, resolution, frame_id=frame, stamp_ns=stamp)
+            with self.gate.turn():
+                shape, r = self.pipeline.query_box(lo, hi, resolution, frame_id=frame, stamp_ns=stamp)
             res.grid_shape = np.asarray(shape, dtype=np.uint32)
             res.message = f"box {shape[0]}x{shape[1]}x{shape[2]} at {resolution:g} m"
         res.state, res.label = _u8(r.state), _u8(r.label)

@@ -5,9 +5,9 @@ Everything stays on this host, in the test run's own domain (test/conftest.py).
 
 Figures behind the bounds (this 2-core shared machine, box room 320x240, default parameters): processing rate
 ~18 Hz (55 ms per frame at a gentle rate), ~11 Hz integrated under a 45 Hz input; a 1000-point query under
-overload 50..1200 ms; a storm of 20 clients x 10 calls (tools/soak.py) answered every call, slowest 9.2 s on
-a loaded machine (the service group answers one query at a time, so a call waits for up to 19 ahead of it;
-in CI, where a call of the storm takes about 1 s of the service, 12 clients x 2 calls),
+overload 50..1200 ms. Queries are answered one at a time from a line of ``node.max_waiting_queries`` places,
+none waiting longer than ``node.query_wait_timeout``; the rest are answered "busy" at once. In CI the line is
+shorter than the storm (4 places, 3 s; 12 clients x 2 calls), so every kind of answer occurs;
 integration during it at ~70 % of its rate before; RSS within +-6 % of its level after warm-up. The bounds leave
 a margin of 2..4x for a loaded CI machine.
 """
@@ -44,7 +44,11 @@ RSS_BAND = 0.10  # every sample after warm-up within +-10 % of their median
 QUERY_BOUND_S = 5.0  # one 1000-point query under overload
 STORM_CLIENTS, STORM_CALLS = 12, 2
 """More clients than the rmw's default service history of 10: each call is answered (none dropped)."""
-STORM_CALL_BOUND_S = 20.0  # any one call of the storm: 12 queries wait in line, answered one at a time
+LINE, LINE_WAIT_S = 4, 3.0
+"""node.max_waiting_queries and node.query_wait_timeout of the test's node: a line shorter than the storm, so
+the storm sees both refusals (line full, wait too long) beside answers from the map."""
+STORM_CALL_BOUND_S = 20.0  # the storm's client timeout
+ANSWER_BOUND_S = LINE_WAIT_S + QUERY_BOUND_S  # any call: its wait in line, then one query
 STORM_RESEND_S = 15.0  # a resend only for a call surely lost: resends of slow calls lengthen the line
 STORM_RATE_FLOOR = 0.25  # integrated frames/s during the storm over the rate before it
 INTEGRATE_MS_BOUND = 5000.0  # the slowest integrate /diagnostics reports during the storm
@@ -53,6 +57,7 @@ INTEGRATE_MS_BOUND = 5000.0  # the slowest integrate /diagnostics reports during
 def test_overload_memory_queries_drops_and_storm(write_params, start_node, client, rclpy_context, tmp_path):
     cfg = MapperConfig()
     cfg.map_dir = str(tmp_path / "maps")
+    cfg.node.max_waiting_queries, cfg.node.query_wait_timeout = LINE, LINE_WAIT_S
     node = start_node(write_params(tmp_path / "params.yaml", cfg), name="overload")
     client.wait_for_node(timeout=180.0)
     feeder = soak.Feeder(client)
@@ -79,7 +84,8 @@ def test_overload_memory_queries_drops_and_storm(write_params, start_node, clien
     assert all(abs(mb / level - 1.0) <= RSS_BAND for mb in warm), f"RSS (s, MB) {rss}"
     assert max(queries) <= QUERY_BOUND_S, f"query latencies (s) {queries}"
 
-    # The storm, with the overload going on: every call answered, integration not stalled.
+    # The storm, with the overload going on: every call answered (from the map, or "busy" when the line is
+    # full or the call's turn does not come in time), none left waiting, integration not stalled.
     before_n, before_t = client.diag("integrated"), time.monotonic()
     time.sleep(4.0)
     before_hz = (client.diag("integrated") - before_n) / (time.monotonic() - before_t)
@@ -98,7 +104,15 @@ def test_overload_memory_queries_drops_and_storm(write_params, start_node, clien
     summary = result.summary()
     assert not result.failures, f"{summary}: {result.failures[:5]}"
     assert result.calls == STORM_CLIENTS * STORM_CALLS
-    assert max(result.latencies) <= STORM_CALL_BOUND_S, summary
+    assert result.latencies, summary  # the line moves: calls are answered from the map
+    assert result.busy_latencies, summary  # 12 clients at once, 4 places in line
+    assert max(result.latencies + result.busy_latencies) <= ANSWER_BOUND_S, summary
+
+    def busy_counted() -> float:
+        return client.diag("queries_busy.line_full") + client.diag("queries_busy.wait_timeout")
+
+    client.wait_for(lambda: busy_counted() >= len(result.busy_latencies), 10.0, what="the busy calls counted")
+    assert client.diag("query_wait_ms_max") <= 1e3 * LINE_WAIT_S + 500.0, client.diagnostics
     assert storm_hz >= STORM_RATE_FLOOR * before_hz, (storm_hz, before_hz, summary)
     assert integrate_ms_max <= INTEGRATE_MS_BOUND, client.diagnostics
 
