@@ -162,8 +162,8 @@ class NodeConfig(ConfigSection):
     )
     stamp_backwards: str = param(
         "reject",
-        "A frame older than the newest integrated one: reject drops it (counted); reset clears the map and the TF "
-        "history first (a restarted bag or simulation)",
+        "A frame older than the newest integrated one: reject drops it (counted); reset clears the map and the /tf "
+        "history first, keeping /tf_static (a restarted bag or simulation)",
         choices=("reject", "reset"),
     )
 

@@ -150,6 +150,12 @@ class TransformBuffer:
         """Forget every transform, static ones included."""
         self._edges.clear()
 
+    def clear_dynamic(self) -> None:
+        """Forget the history of /tf and keep /tf_static: a publisher of static transforms sends them once, at
+        its start, so a new run of the dynamic ones (a restarted bag or simulation) still needs them."""
+        for child in [c for c, e in self._edges.items() if not e.static]:
+            del self._edges[child]
+
     # ----------------------------------------------------------------- lookup
     @property
     def frames(self) -> list[str]:

@@ -136,3 +136,14 @@ def test_reparenting_replaces_the_edge_and_leading_slash_is_ignored():
     buf.set_transform("map", "cam", 0, [2, 0, 0], qz(0), static=True)
     np.testing.assert_allclose(buf.lookup("/map", "cam")[:3, 3], [2, 0, 0])
     assert buf.latest_stamp() is None
+
+
+def test_clear_dynamic_keeps_static_transforms():
+    buf = TransformBuffer()
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    buf.set_transform("base", "camera", 0, np.array([0.1, 0.0, 0.0]), q, static=True)
+    buf.set_transform("odom", "base", 5, np.array([1.0, 0.0, 0.0]), q)
+    buf.clear_dynamic()
+    assert buf.frames == ["base", "camera"]
+    assert buf.lookup("base", "camera")[0, 3] == pytest.approx(0.1)
+    assert not buf.can_transform("odom", "camera")

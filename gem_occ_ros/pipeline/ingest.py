@@ -163,12 +163,12 @@ class Ingest:
             c.warn(
                 "stamp_backwards",
                 f"{what}: a message at {stamp / NS_PER_S:.6f} s is older than the newest, {newest / NS_PER_S:.6f} s: "
-                "resetting the map and the TF history (node.stamp_backwards: reset)",
+                "resetting the map and the /tf history, keeping /tf_static (node.stamp_backwards: reset)",
             )
         if self._reset is not None:
             self._reset()  # takes the map lock: outside the input lock, as the worker takes them
         with c.lock:
-            self.tf.clear()
+            self.tf.clear_dynamic()
             self.sync.reset()
             self._previous.clear()
             self.last_pose = None

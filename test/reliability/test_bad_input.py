@@ -239,7 +239,8 @@ def test_stamp_backwards_rejected():
 
 
 def test_stamp_backwards_reset_at_the_ingest():
-    """reset: the map's reset is called, TF history and waiting frames are forgotten, the new run goes on."""
+    """reset: the map's reset is called, /tf history and waiting frames are forgotten, /tf_static is kept, the new
+    run goes on."""
     cfg = MapperConfig()
     cfg.node.stamp_backwards = "reset"
     warnings: list[str] = []
@@ -254,11 +255,14 @@ def test_stamp_backwards_reset_at_the_ingest():
     ingest.flush()
     assert len(pushed) == 3 and not resets
     tf.set_transform("map", "odom", 0, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), static=True)
+    tf.set_transform("odom", "base", 10**10, np.ones(3), np.array([0.0, 0.0, 0.0, 1.0]))
     for i in range(2):
         for stream in PUBLISH_ORDER:
             ingest.add("camera", stream, messages(i, stamp=1.0 + i / 15)[stream])
     ingest.flush()
-    assert resets == [1] and tf.frames == []
+    # The /tf history is gone; /tf_static, sent once by its publisher, is kept for the new run.
+    assert resets == [1] and tf.frames == ["map", "odom"]
+    assert np.array_equal(tf.lookup("map", "odom"), np.eye(4))
     assert len(pushed) == 5 and dict(counters.drops) == {}
     assert any("resetting the map" in w for w in warnings)
 
