@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("gem_occ_ros.predictor.cli_train", "Train the local predictor on HIOcc sequences"),
     "view": ("gem_occ_ros.viz.cli_view", "Render a saved map to a PNG"),
     "eval predictor": ("gem_occ_ros.predictor.cli_eval", "Held-out quality of the local predictor"),
+    "eval map": ("gem_occ_ros.eval.cli", "Score a saved map against a sequence's surface ground truth"),
     "bench core": ("gem_occ_ros.bench.core", "Speed and memory of the memory core vs OctoMap"),
     "bench predictor": ("gem_occ_ros.bench.predictor", "Speed of the local predictor"),
     "bench node": ("gem_occ_ros.bench.node", "End-to-end node rate over ROS 2"),

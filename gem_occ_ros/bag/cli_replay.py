@@ -25,7 +25,10 @@ from gem_occ_ros.bag.replay import Replayer, ReplayReport, format_report
 from gem_occ_ros.bag.sequence import camera_names, is_bag, open_sequence, scene_gt, sequence_steps
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.data.metrics import json_safe
+from gem_occ_ros.data.sequence import HIOccSequence
 from gem_occ_ros.errors import DataError
+from gem_occ_ros.eval.evaluate import evaluate_map, sequence_scene
+from gem_occ_ros.eval.online import OnlineEvaluator, step_views
 from gem_occ_ros.sync import INPUT_ORDER
 from gem_occ_ros.types import Observation, ObservationGroup
 
@@ -49,7 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="override the config's pose_source (a pose topic's type in the bag decides between topic and odom)",
     )
     parser.add_argument("--map-frame", metavar="FRAME", help="override the config's map_frame (e.g. world, odom)")
-    parser.add_argument("--gt", metavar="SEQ_DIR", help="HIOcc sequence whose scene ground truth scores the map")
+    parser.add_argument(
+        "--gt",
+        metavar="SEQ_DIR",
+        help="HIOcc sequence whose scene ground truth scores the map (a sequence input scores itself); "
+        "summary.json then holds the surface scores, progress AUC and revisit consistency",
+    )
     topics = parser.add_argument_group(
         "topic names: a {camera} template (one topic per camera namespace) or a literal topic name (one camera)"
     )
@@ -154,7 +162,8 @@ def run_replay(
     say: Callable[[str], None] = warn or (lambda m: print(f"gem-occ replay: {m}", file=sys.stderr))
     out = Path(out)
     gt = None
-    gt_seq = None
+    gt_seq = open_sequence(gt_sequence) if gt_sequence is not None else None
+    online: OnlineEvaluator | None = None
     with ExitStack() as stack:
         if is_bag(input_path):
             cfg = _bag_config(
@@ -175,6 +184,7 @@ def run_replay(
             )
             if outputs:
                 replayer.outputs = stack.enter_context(_recorder(out, replayer))
+            online = _online(replayer, gt_seq)
             report = replayer.run_bag(input_path)
         else:
             seq = open_sequence(input_path)
@@ -189,6 +199,9 @@ def run_replay(
             replayer = Replayer(cfg, templates=templates, progress=progress, warn=say)
             if outputs:
                 replayer.outputs = stack.enter_context(_recorder(out, replayer))
+            if gt_seq is None and scene_gt(seq) is not None:
+                gt_seq = seq
+            online = _online(replayer, gt_seq)
             total = len(seq) // max(1, len(cams)) if hasattr(seq, "__len__") else None
 
             def all_steps() -> Iterator[Observation | ObservationGroup]:
@@ -197,23 +210,45 @@ def run_replay(
 
             report = replayer.run_steps(all_steps(), total=total)
             report.input = str(input_path)
-            gt, gt_seq = scene_gt(seq), seq
-    if gt_sequence is not None:
-        gt_seq = open_sequence(gt_sequence)
+    if gt_seq is not None:
         gt = scene_gt(gt_seq)
         if gt is None:
-            raise DataError(f"{gt_sequence}: the sequence has no scene ground truth")
+            raise DataError(f"{gt_seq.root}: the sequence has no scene ground truth")
     out.mkdir(parents=True, exist_ok=True)
     map_path = out / "map.gemocc"
     replayer.pipeline.save(map_path)
     report.map = str(map_path)
     if replayer.outputs is not None:
         report.outputs = str(replayer.outputs.path)
-    if gt is not None:
+    if gt is not None and gt_seq is not None:
         with replayer.pipeline.locked_mapper() as m:
             report.metrics = map_metrics(m, gt, sequence=gt_seq)
+            if online is not None:
+                report.metrics["surface"] = evaluate_map(m, online.target(), latency=False)
+                report.metrics["online"] = online.finish().to_dict()
     (out / "summary.json").write_text(json.dumps(json_safe(report.to_dict()), indent=2) + "\n")
     return report
+
+
+def _online(replayer: Replayer, gt_seq: HIOccSequence | None) -> OnlineEvaluator | None:
+    """An evaluator of the map while it is built, hooked to the replay's time steps (None without GT).
+
+    Time step ``i`` of the input is viewpoint ``i`` of ``gt_seq``; its stored depth says what the step saw.
+    """
+    if gt_seq is None or not gt_seq.has_scene_gt():
+        return None
+    ev = OnlineEvaluator(sequence_scene(gt_seq), len(gt_seq))
+
+    def step(index: int) -> None:
+        if index >= len(gt_seq):
+            return
+        ev.observe(index, step_views(gt_seq.viewpoint(index, target=False).observation))
+        if ev.due(index):
+            with replayer.pipeline.locked_mapper() as m:
+                ev.checkpoint(m, index)
+
+    replayer.on_step = step
+    return ev
 
 
 def main(args: argparse.Namespace) -> int:

@@ -64,7 +64,9 @@ class ReplayReport:
         gaussians: Gaussians in the final map.
         mb: Map memory (MB).
         error: Why the input ended early (the map holds what came before), or None.
-        metrics: IoU / mIoU against ground truth, when given.
+        metrics: Scores against ground truth, when given: the "map knows" IoU / mIoU against the solid scene
+            voxels at the top level, ``surface`` (:func:`gem_occ_ros.eval.evaluate.evaluate_map` against the
+            surface target) and ``online`` (progress AUC, revisit consistency).
         map: The map file written.
         outputs: The MCAP of the map outputs written, if any.
     """
@@ -130,6 +132,9 @@ class Replayer:
         self._clock_topic = CameraTopics.for_camera(config.cameras[0], self.templates).image
         self._stamps: list[int] = []
         self.messages = 0
+        self.on_step: Callable[[int], None] | None = None
+        """Called with a time step's index once its messages were fed and every complete frame integrated
+        (the online evaluation queries the map there)."""
 
     # ---------------------------------------------------------------- feeding
     def feed(self, topic: str, msg: Any, timestamp: int = 0) -> bool:
@@ -172,16 +177,26 @@ class Replayer:
                 want = ", ".join(sorted(t for t, (_c, s) in self.routes.items() if s == "image"))
                 raise DataError(f"{path}: no image topic of the configured cameras ({want}); the bag has: {have}")
             first = bag.topics.get(self._clock_topic)
+            steps = 0
             with self._bar(first.count if first else None, "replay") as bar:
                 try:
                     for raw, msg in bag.messages(topics=wanted):
+                        if raw.topic == self._clock_topic and steps and self.on_step is not None:
+                            # The previous step's messages are all in: integrate what is complete.
+                            while self.pipeline.process_next(0.0):
+                                pass
+                            self.on_step(steps - 1)
                         self.feed(raw.topic, msg, raw.timestamp)
                         if raw.topic == self._clock_topic:
+                            steps += 1
                             bar.update(1)
                 except DataError as exc:
                     report.error = str(exc)
             report.skipped = dict(bag.skipped)
-        return self._finish(report, t0)
+        report = self._finish(report, t0)
+        if steps and self.on_step is not None:
+            self.on_step(steps - 1)
+        return report
 
     def run_steps(self, steps: Iterable[Observation | ObservationGroup], *, total: int | None = None) -> ReplayReport:
         """Replay observations (e.g. of a HIOcc sequence) by turning each into the node's input messages."""
@@ -189,9 +204,12 @@ class Replayer:
         t0 = time.perf_counter()
         factory = MessageFactory(jazzy_typestore(), templates=self.templates, map_frame=self.config.map_frame)
         with self._bar(total, "replay") as bar:
-            for step in steps:
+            for index, step in enumerate(steps):
                 for m in factory.group_messages(step):
                     self._feed_stamped(m)
+                if self.on_step is not None:
+                    self.pipeline.drain()
+                    self.on_step(index)
                 bar.update(1)
         return self._finish(report, t0)
 
@@ -230,8 +248,19 @@ def format_report(report: ReplayReport, extra: Mapping[str, Any] | None = None) 
     if report.dropped:
         parts.append(f"{report.dropped} dropped")
     if report.metrics:
-        parts.append(f"IoU {report.metrics.get('iou', float('nan')):.3f}")
-        parts.append(f"mIoU {report.metrics.get('miou', float('nan')):.3f}")
+        surface = report.metrics.get("surface", {}).get("all_observed")
+        if surface:
+            parts.append(f"IoU {_num(surface.get('iou'))} (all the depth saw)")
+            parts.append(f"mIoU {_num(surface.get('miou'))}")
+        parts.append(f"map-known IoU {_num(report.metrics.get('iou'))}")
+        online = report.metrics.get("online")
+        if online:
+            parts.append(f"progress AUC {_num(online.get('progress_auc'))}")
+            parts.append(f"revisit consistency {_num(online.get('revisit_consistency'))}")
     for k, v in (extra or {}).items():
         parts.append(f"{k} {v}")
     return ", ".join(parts)
+
+
+def _num(v: Any) -> str:
+    return "n/a" if v is None or v != v else f"{float(v):.3f}"
