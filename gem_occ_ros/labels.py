@@ -33,7 +33,7 @@ __all__ = [
 EMPTY = 0
 """Label id of free (empty) space in targets."""
 IGNORE = 255
-"""Label id of unknown / ignored voxels and pixels."""
+"""Label id of unknown / ignored voxels and pixels; a query's label where it is OCCUPIED without a label."""
 
 CLASS_NAMES: tuple[str, ...] = (
     "ceiling",

@@ -124,7 +124,8 @@ class LocalEvidence:
     Attributes:
         depth: (H, W) float32 metres (0 where invalid).
         depth_sigma: Optional (H, W) float32 predicted depth std-dev (m); None uses the noise model.
-        sem_prob: (H, W, 11) float32 class distribution over labels 1..11 (channel c-1 is class c).
+        sem_prob: (H, W, 11) float32 class distribution over labels 1..11 (channel c-1 is class c); an
+            all-zero row is a pixel without a label (its depth is evidence, its class is not).
         confidence: (H, W) float32 evidence confidence eta in [0, 1].
         valid: (H, W) bool pixels that carry evidence.
         K: 3x3 intrinsics of these pixel grids.
@@ -148,9 +149,11 @@ class QueryResult:
 
     Attributes:
         state: (N,) uint8 0 UNKNOWN, 1 FREE, 2 OCCUPIED.
-        label: (N,) uint8 class 1..11 where OCCUPIED, else 0.
+        label: (N,) uint8 class 1..11 where OCCUPIED, else 0; ``labels.IGNORE`` (255, unknown) where OCCUPIED
+            but no labelled evidence reached the point (geometry seen without a semantic image).
         p_occ: (N,) float32 occupancy probability.
-        label_prob: (N,) float32 max of the aggregated semantic distribution.
+        label_prob: (N,) float32 max of the aggregated semantic distribution, where the share of evidence that
+            carried no label counts for no class (0 where none did).
     """
 
     state: np.ndarray

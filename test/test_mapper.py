@@ -1,4 +1,4 @@
-"""The Mapper facade: one class over either memory, map files of version 2, and version 1 files still loading."""
+"""The Mapper facade: one class over either memory, map files of version 3, and version 1 and 2 files still loading."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from gem_occ_ros.hierarchy.config import HierarchyConfig
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 
 FIXTURES = Path(__file__).parent / "fixtures" / "maps_v1"
+FIXTURES_V2 = Path(__file__).parent / "fixtures" / "maps_v2"
 KINDS = ("flat", "hierarchical")
 FIELDS = ("state", "label", "p_occ", "label_prob")
 
@@ -60,12 +61,22 @@ def test_version_1_fixture_loads_and_answers_as_saved(kind):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_version_2_round_trip_stores_the_memory_once(kind, tmp_path):
+def test_version_2_fixture_loads_and_answers_as_saved(kind):
+    path = FIXTURES_V2 / f"{kind}_v2.gemocc"
+    head, _ = read_map_file(path)
+    assert head["version"] == 2
+    m = load_map(path)
+    assert type(m) is Mapper and m.memory.kind == kind
+    _assert_answers(m, _answers(kind))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_version_3_round_trip_stores_the_memory_once(kind, tmp_path):
     m = load_map(FIXTURES / f"{kind}_v1.gemocc")
     path = tmp_path / "m.gemocc"
     m.save(path)
     head, arrays = read_map_file(path)
-    assert head["version"] == 2 and head["memory"] == kind
+    assert head["version"] == 3 and head["memory"] == kind
     if kind == "hierarchical":
         # No flat copy of the Gaussians, their hash or the free space beside the hierarchy's own arrays.
         assert not [k for k in arrays if k[:2] in ("g_", "h_", "f_")]

@@ -78,9 +78,15 @@ class CoreConfig(ConfigSection):
         5, "Prune a Gaussian with negative log-odds contradicted by free space this many times", min=1
     )
     prune_entropy: float = param(
-        0.95, "Prune when normalized semantic entropy H(p)/ln(C) exceeds this after prune_min_obs", min=0.0, max=1.0
+        0.95,
+        "Prune when the normalized entropy H(p)/ln(C) of the class distribution of labelled evidence exceeds this "
+        "after prune_min_obs labelled observations; geometry without labels is never pruned by it; 1.0 = off",
+        min=0.0,
+        max=1.0,
     )
-    prune_min_obs: int = param(3, "Observations a Gaussian needs before the entropy rule applies", min=1)
+    prune_min_obs: int = param(
+        3, "Labelled observations (count times labelled share) a Gaussian needs before the entropy rule", min=1
+    )
     # --- query (B.2)
     tau_occ: float = param(0.5, "OCCUPIED when P_occ > tau_occ", min=0.0, max=1.0)
     box_sample_resolution: float = param(

@@ -5,7 +5,9 @@ aligned with the viewing ray r, Sigma = R diag(s_perp^2, s_perp^2, s_par^2) R^T,
 Sigma = s_perp^2 I + (s_par^2 - s_perp^2) r r^T. s_perp is the pixel footprint at that depth
 (depth * stride / f, scaled), s_par comes from the depth-noise model or the predictor's depth sigma; both
 are bounded below by ``min_sigma`` so that a Gaussian's support is comparable to the query resolution.
-Depth that is non-finite, zero, below ``min_range`` or beyond ``max_range`` is invalid.
+Depth that is non-finite, zero, below ``min_range`` or beyond ``max_range`` is invalid. A pixel whose class
+row is all zero (no semantic image, label 0 or 255) gives evidence with an all-zero class row: geometry
+without a label, which fusion keeps apart from the class distribution (see ``fusion``).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ class EvidenceBatch:
     Attributes:
         mu: (E, 3) float64 world-frame centres.
         cov: (E, 6) float64 covariance upper triangles (xx, xy, xz, yy, yz, zz).
-        prob: (E, 11) float32 class distributions.
+        prob: (E, 11) float32 class distributions; an all-zero row is evidence without a label.
         eta: (E,) float32 confidences in (0, 1].
     """
 
@@ -215,9 +217,9 @@ def _lift(
             ps = 0.0
             for c in range(n_c):
                 ps += max(sem[v, u, c], 0.0)
-            # A predictor may hand over unnormalized rows; an all-zero row becomes uniform.
+            # A predictor may hand over unnormalized rows; an all-zero row stays zero: no label.
             for c in range(n_c):
-                prob[i, c] = max(sem[v, u, c], 0.0) / ps if ps > 0 else 1.0 / n_c
+                prob[i, c] = max(sem[v, u, c], 0.0) / ps if ps > 0 else 0.0
             eta[i] = min(max(conf[v, u], 0.0), 1.0)
             i += 1
     return mu, cov, prob, eta

@@ -6,12 +6,16 @@
    (ties to the lower index). Matching sees the memory as it was before this observation.
 2. Fuse: evidence matched to the same memory Gaussian j is grouped by a stable counting sort on j, and the
    group is fused in one step, as one combined evidence: w' = lambda w + sum eta_i,
-   mu' = (lambda w mu + sum eta_i mu_i) / w', p' = Normalize(lambda w p + sum eta_i p_i),
+   mu' = (lambda w mu + sum eta_i mu_i) / w', p' = (lambda w p + sum eta_i p_i) / w',
    Sigma' = [lambda w (Sigma + d d^T) + sum eta_i (Sigma_i + d_i d_i^T)] / w' (moment-consistent), n += 1,
    l = clamp(l + mean(eta_i) Delta l_occ). With one evidence this is exactly B.2; with several it is B.2
    applied to their moment merge, so the result does not depend on pixel order and is race free.
    The log-odds step counts one observation per Gaussian (as OctoMap counts one hit per voxel per scan),
    so l does not depend on image resolution or stride.
+   "No label" is a state of its own: evidence without a label has an all-zero class row, so it adds to w
+   and to the geometry but no class mass, and a row of p sums to the labelled share of w (0: a Gaussian
+   never labelled; 1: always labelled, where p' is B.2's Normalize(lambda w p + sum eta_i p_i)). The class
+   distribution proper is p / sum(p), formed from labelled evidence only, each with its own weight.
 3. Insert: unmatched evidence is binned into ``insert_voxel`` cells (in pixel order); each bin becomes one
    new Gaussian, the moment merge of its evidence, with l = mean(eta) Delta l_occ and n = 1.
 Covariances whose rms axis exceeds ``max_sigma`` are scaled back to it, which keeps support bounded.
@@ -166,6 +170,10 @@ def _fuse_groups(
             for k in range(n_c):
                 prob[j, k] += e * ev_prob[i, k]
         f = 1.0 / wb
+        # Not normalized: the row sums to the labelled share of the weight (evidence without a label adds
+        # weight but no class mass), which is B.2's Normalize when every evidence carries a label.
+        for k in range(n_c):
+            prob[j, k] *= f
         tr = (c0 + c3 + c5) * f / 3.0
         if tr > max_var:
             # Keep the support bounded: scale the merged covariance back to an rms axis of max_sigma.
@@ -176,11 +184,6 @@ def _fuse_groups(
         cov[j, 3] = c3 * f
         cov[j, 4] = c4 * f
         cov[j, 5] = c5 * f
-        psum = 0.0
-        for k in range(n_c):
-            psum += prob[j, k]
-        for k in range(n_c):
-            prob[j, k] /= psum
         mu[j, 0] = mx
         mu[j, 1] = my
         mu[j, 2] = mz

@@ -4,13 +4,16 @@ Each call visits at most ``maintenance_budget`` Gaussians, starting at a cursor 
 so a large map is maintained a slice at a time. For a visited Gaussian a:
 
 - prune it when its log-odds fell below ``prune_logodds``, or it has negative log-odds and was contradicted
-  by free space ``prune_free_count`` times, or its normalized semantic entropy exceeds ``prune_entropy``
-  after ``prune_min_obs`` observations;
+  by free space ``prune_free_count`` times, or the normalized entropy of its class distribution (formed
+  from labelled evidence only, see ``fusion``) exceeds ``prune_entropy`` after about ``prune_min_obs``
+  labelled observations (count times labelled share). Geometry seen without labels never meets the
+  entropy rule; ``prune_entropy`` 1.0 switches the rule off;
 - otherwise merge into it the best compatible neighbour b (smallest d^T (Sigma_a + Sigma_b)^-1 d) among
   Gaussians within ``merge_radius`` with overlap below ``merge_mahalanobis``, symmetric KL of the class
-  distributions below ``tau_sem``, and a merged rms axis within ``max_sigma``. The merge is the fusion rule
-  with weights w_a, w_b (lambda = 1): moment-consistent mu / Sigma, weighted p and l, w = w_a + w_b,
-  n = max, free count = min.
+  distributions below ``tau_sem`` (when both carry a label; one without a label is compatible with any),
+  and a merged rms axis within ``max_sigma``. The merge is the fusion rule with weights w_a, w_b
+  (lambda = 1): moment-consistent mu / Sigma, weighted p (so labelled shares combine too) and l,
+  w = w_a + w_b, n = max, free count = min.
 
 The merge loop is sequential in index order, so results are deterministic.
 """
@@ -28,7 +31,7 @@ from gem_occ_ros.core.gaussian_math import inv6, quad6, skl_rows
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
 
-__all__ = ["MaintenanceStats", "maintain", "prune_mask"]
+__all__ = ["MaintenanceStats", "maintain", "prune_mask", "semantic_entropy"]
 
 
 @dataclass
@@ -41,16 +44,34 @@ class MaintenanceStats:
     cursor: int = 0
 
 
+def semantic_entropy(prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(normalized entropy H(p / s) / ln C, labelled share s = sum(p)) of class rows; entropy 0 where s = 0."""
+    p = np.asarray(prob, dtype=np.float64)
+    share = p.sum(axis=1)
+    q = np.clip(p / np.maximum(share, 1e-12)[:, None], 1e-12, 1.0)
+    ent = -(q * np.log(q)).sum(axis=1) / math.log(p.shape[1])
+    return np.where(share > 0, ent, 0.0), share
+
+
 def prune_mask(store: GaussianStore, idx: np.ndarray, cfg: CoreConfig) -> np.ndarray:
     """Bool mask over ``idx``: which of these Gaussians the prune rules remove."""
     lo = store.logodds[idx]
-    p = np.clip(store.prob[idx].astype(np.float64), 1e-12, 1.0)
-    ent = -(p * np.log(p)).sum(axis=1) / math.log(p.shape[1])
-    return (
-        (lo < cfg.prune_logodds)
-        | ((store.free_count[idx] >= cfg.prune_free_count) & (lo < 0))
-        | ((ent > cfg.prune_entropy) & (store.count[idx] >= cfg.prune_min_obs))
-    )
+    out = (lo < cfg.prune_logodds) | ((store.free_count[idx] >= cfg.prune_free_count) & (lo < 0))
+    if cfg.prune_entropy < 1.0:
+        # Only labelled evidence counts: a Gaussian never labelled has no semantics to be uncertain about.
+        ent, share = semantic_entropy(store.prob[idx])
+        labelled_obs = store.count[idx] * share
+        out |= (ent > cfg.prune_entropy) & (labelled_obs >= cfg.prune_min_obs - 1e-6)
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _row_sum(prob: np.ndarray, g: int) -> float:
+    # The labelled share of Gaussian g (0: it never had a label).
+    s = 0.0
+    for c in range(prob.shape[1]):
+        s += prob[g, c]
+    return s
 
 
 @nb.njit(cache=True)
@@ -67,6 +88,7 @@ def _merge(
         if dead[a]:
             continue
         x, y, z = mu[a, 0], mu[a, 1], mu[a, 2]
+        labelled_a = _row_sum(prob, a) > 0.0
         bx = int(np.floor(x * inv_cell - 0.5))
         by = int(np.floor(y * inv_cell - 0.5))
         bz = int(np.floor(z * inv_cell - 0.5))
@@ -90,9 +112,11 @@ def _merge(
                                     cov[a, 3] + cov[g, 3], cov[a, 4] + cov[g, 4], cov[a, 5] + cov[g, 5],
                                 )  # fmt: skip
                                 d = quad6(p, ex, ey, ez)
-                                if (d < bestd or (d == bestd and best >= 0 and g < best)) and skl_rows(
-                                    prob[a], prob[g], 1e-6
-                                ) < tau_sem:
+                                if (d < bestd or (d == bestd and best >= 0 and g < best)) and (
+                                    not labelled_a
+                                    or _row_sum(prob, g) <= 0.0
+                                    or skl_rows(prob[a], prob[g], 1e-6) < tau_sem
+                                ):
                                     wa = weight[a]
                                     wg = weight[g]
                                     W = wa + wg
@@ -127,12 +151,8 @@ def _merge(
             cov[a, q] = (wa * (cov[a, q] + da[i] * da[j]) + wb * (cov[b, q] + db[i] * db[j])) / W
         for k in range(3):
             mu[a, k] = m[k]
-        ps = 0.0
         for c in range(n_c):
-            prob[a, c] = wa * prob[a, c] + wb * prob[b, c]
-            ps += prob[a, c]
-        for c in range(n_c):
-            prob[a, c] /= ps
+            prob[a, c] = (wa * prob[a, c] + wb * prob[b, c]) / W
         logodds[a] = (wa * logodds[a] + wb * logodds[b]) / W
         weight[a] = W
         count[a] = max(count[a], count[b])

@@ -3,7 +3,7 @@
 Layout (numpy ``.npz``, i.e. a zip of ``.npy`` arrays, all plain dtypes):
 
 - ``header_sha256``: ASCII hex SHA-256 of the header bytes;
-- ``header``: uint8 bytes of a UTF-8 JSON object ``{"format": "gem_occ_map", "version": 2, ...,
+- ``header``: uint8 bytes of a UTF-8 JSON object ``{"format": "gem_occ_map", "version": 3, ...,
   "arrays": {name: {"dtype", "shape", "sha256"}}}``; what else the header and the arrays hold is the
   caller's (``gem_occ_ros.mapper`` writes the memory kind, the configuration and the memory's own state);
 - one ``.npy`` per named array.
@@ -37,8 +37,10 @@ from gem_occ_ros.errors import MapFormatError
 __all__ = ["FORMAT", "VERSION", "read_map_file", "write_map_file"]
 
 FORMAT = "gem_occ_map"
-VERSION = 2
-"""Version 2: each memory stores only its own arrays (version 1 hierarchical maps also held a flat copy)."""
+VERSION = 3
+"""Version 3: a Gaussian's class row sums to its labelled share (0 = geometry without a label) and compact
+submaps carry that share (``share``). Version 2: each memory stores only its own arrays. Version 1
+hierarchical maps also held a flat copy. Versions 1 and 2 read as maps whose every Gaussian is labelled."""
 
 
 _MAX_ARRAY_BYTES = 1 << 34

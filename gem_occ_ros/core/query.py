@@ -4,7 +4,9 @@ kappa_j(x) = exp(-1/2 d^T Sigma_j^-1 d), pi_j = sigmoid(l_j) and, as GEM-Occ doe
 P_occ(x) = 1 - prod_j (1 - pi_j kappa_j(x)), P_sem(x) = sum_j pi_j kappa_j p_j / (sum_k pi_k kappa_k + eps).
 Gaussians contribute within ``query_cutoff`` sigmas (their 3-sigma support by default). State: OCCUPIED if
 P_occ > tau_occ, else FREE where the free cache says so, else UNKNOWN; label = argmax P_sem + 1 where
-OCCUPIED (0 otherwise); label_prob = max P_sem.
+OCCUPIED (0 otherwise); label_prob = max P_sem. A Gaussian's p sums to its labelled share (see ``fusion``),
+so evidence without a label counts in the denominator for no class: where OCCUPIED and no contributing
+Gaussian ever had a label, P_sem is 0 and the label is ``labels.IGNORE`` (255, unknown) with label_prob 0.
 
 Point queries visit the 27 hash cells around each point: config keeps query_cutoff * max_sigma <= hash_cell, so
 that is every contributing Gaussian whose longest axis is within the rms bound; the far tail of a wider, flat
@@ -29,7 +31,7 @@ from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.core.store_views import SplatRows
 from gem_occ_ros.errors import InputError
-from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
+from gem_occ_ros.labels import IGNORE, STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import QueryResult
 
 __all__ = [
@@ -127,8 +129,8 @@ def finish_sums(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The one rule that turns point or box sums into answers: (state uint8, label uint8, p_occ float32,
     label_prob float32). OCCUPIED where p_occ > ``tau_occ``, else FREE where ``free`` (bool per point /
-    cell), else UNKNOWN; label = argmax + 1 where occupied (0 otherwise); label_prob wherever any Gaussian
-    contributed."""
+    cell), else UNKNOWN; label = argmax + 1 where occupied (0 otherwise; IGNORE where occupied by Gaussians
+    without a label); label_prob wherever any Gaussian contributed."""
     return _finish_kernel(*sums, np.asarray(free, dtype=np.bool_), np.float32(tau_occ))
 
 
@@ -279,8 +281,8 @@ def accumulate_box_sums(
 def finish_box_sums(
     sums: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed), label_prob float32) of every
-    cell of the box sums."""
+    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed, IGNORE where none of them had a
+    label), label_prob float32) of every cell of the box sums."""
     # With tau_occ below every probability each cell keeps its label; the states are not used.
     _, label, p_occ, lprob = finish_sums(sums, np.zeros(len(sums[0]), bool), -1.0)
     return p_occ, label, lprob
@@ -307,7 +309,8 @@ def _finish_kernel(
                     best = c
             lprob[i] = sem[i, best] / (wsum[i] + _EPS)
             if p > tau_occ:
-                label[i] = best + 1
+                # No class mass: every contributing Gaussian is geometry without a label.
+                label[i] = best + 1 if sem[i, best] > 0.0 else IGNORE
         if p > tau_occ:
             state[i] = STATE_OCCUPIED
         elif free[i]:

@@ -10,7 +10,8 @@ hierarchical memory can keep one store per submap and call them per submap:
 
 The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts and rebuilds it.
 Per Gaussian: mu (3 f32), cov upper triangle xx,xy,xz,yy,yz,zz (6 f32), log-odds (f32), class distribution
-(11 f32), accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
+(11 f32, summing to the Gaussian's labelled share of w: 0 for geometry never labelled, see ``fusion``),
+accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
 last-seen stamp (f64), plus hash links (cell key i64, next i32) and a cache of the inverse covariance
 (6 f64, ``prec``). The cache is derived, never saved: matching and queries read it instead of inverting the
 whole store per call; it is filled for appended rows (``commit_appended``) and refreshed for the rows

@@ -3,8 +3,10 @@
 An inactive submap needs no hash links and little precision: centres become int16 steps of ``MU_STEP``
 relative to the submap's anchor (±32 m), covariances float16 in units of ``COV_SCALE`` m² (their entries
 are 1e-5..1e-3 m², a range float16 holds to 1e-3 relative), log-odds and weight float16, the class
-distribution uint8 (renormalized on decode), counts saturate, stamps stay float64. 44 bytes instead of
-114 (+ 48 of cached precision and the hash links) per Gaussian.
+distribution uint8 (its shape, renormalized on decode) with its labelled share uint8 (``share``: 255 for a
+Gaussian always labelled, 0 for one never labelled; the decoded row sums to it, see ``core.fusion``),
+counts saturate, stamps stay float64. 45 bytes instead of 114 (+ 48 of cached precision and the hash
+links) per Gaussian. Arrays written without ``share`` (map files of versions 1 and 2) decode as labelled.
 Without ``float16`` the arrays are kept as they are (only the hash is dropped).
 """
 
@@ -24,10 +26,14 @@ from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
 from gem_occ_ros.hierarchy.rasterize import splat_compact
 
-__all__ = ["COV_SCALE", "MU_STEP", "CompactFree", "CompactGaussians"]
+__all__ = ["COMPACT_EXTRA", "COV_SCALE", "MU_STEP", "SHARE_SCALE", "CompactFree", "CompactGaussians"]
 
 MU_STEP = 1e-3
 COV_SCALE = 1e-4
+SHARE_SCALE = 255.0
+"""uint8 units of a whole labelled share."""
+COMPACT_EXTRA = ("share",)
+"""Arrays of the float16 encoding beyond the store's ``FIELDS``."""
 
 
 class CompactGaussians:
@@ -45,6 +51,8 @@ class CompactGaussians:
             # Sorted by x centre, so a dense query's x-slab finds its Gaussians by binary search.
             order = np.argsort(mu[:, 0], kind="stable")
             arrays = {k: v[order] for k, v in arrays.items()}
+        if float16 and "share" not in arrays:
+            arrays = {**arrays, "share": np.full(len(arrays["logodds"]), SHARE_SCALE, np.uint8)}
         self._arrays: dict[str, np.ndarray] | None = arrays
         self.anchor = np.asarray(anchor, dtype=np.float64).reshape(3)
         self.float16 = bool(float16)
@@ -110,7 +118,8 @@ class CompactGaussians:
         pick = (lambda v: v) if rows is None else (lambda v: v[rows])
         if not self.float16:
             return {k: np.asarray(pick(a[k]), dtype=FIELDS[k][1]) for k in names}
-        return self._decode({k: pick(a[k]) for k in names})
+        extra = ("share",) if "prob" in names else ()
+        return self._decode({k: pick(a[k]) for k in (*names, *extra)})
 
     def rows_in(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Indices of the Gaussians whose centre lies in [lo, hi] (compared in int16 steps: nothing decoded)."""
@@ -123,10 +132,13 @@ class CompactGaussians:
     def _decode(self, a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = {}
         for k, v in a.items():
+            if k == "share":
+                continue
             if k == "prob":
                 p = v.astype(np.float32)
                 s = p.sum(axis=1, keepdims=True)
-                out[k] = np.where(s > 0, p / np.maximum(s, 1e-12), np.float32(1.0 / p.shape[1])).astype(np.float32)
+                share = (a["share"].astype(np.float32) / np.float32(SHARE_SCALE))[:, None]
+                out[k] = np.where(s > 0, p / np.maximum(s, 1e-12) * share, np.float32(0.0)).astype(np.float32)
             elif k == "mu":
                 out[k] = (v.astype(np.float64) * MU_STEP + self.anchor).astype(np.float32)
             elif k == "cov":
@@ -168,7 +180,7 @@ class CompactGaussians:
             return
         if self.float16:
             splat_compact(
-                self._load(), anchor=self.anchor, mu_step=MU_STEP, cov_scale=COV_SCALE,
+                self._load(), anchor=self.anchor, mu_step=MU_STEP, cov_scale=COV_SCALE, share_scale=SHARE_SCALE,
                 max_sigma=self.max_sigma, bbox_min=bbox_min, shape=shape, resolution=resolution,
                 cutoff=cfg.query_cutoff, sums=sums,
             )  # fmt: skip
@@ -238,12 +250,14 @@ def _encode(a: dict[str, np.ndarray], anchor: np.ndarray) -> dict[str, np.ndarra
         return None
     prob = a["prob"]
     pmax = np.maximum(prob.max(axis=1, keepdims=True), 1e-12) if len(prob) else prob
+    share = prob.astype(np.float64).sum(axis=1)
     return {
         "mu": rel.astype(np.int16),
         "cov": (a["cov"] / COV_SCALE).astype(np.float16),
         "logodds": a["logodds"].astype(np.float16),
         # Scaled to the row maximum so the dominant class keeps full resolution.
         "prob": np.round(prob / pmax * 255.0).astype(np.uint8),
+        "share": np.round(np.clip(share, 0.0, 1.0) * SHARE_SCALE).astype(np.uint8),
         "weight": a["weight"].astype(np.float16),
         "count": np.minimum(a["count"], 65535).astype(np.uint16),
         "free_count": np.minimum(a["free_count"], 255).astype(np.uint8),

@@ -15,7 +15,7 @@ from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.spatial_hash import unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
-from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.compact import COMPACT_EXTRA, CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.segmentation import Segmentation
 from gem_occ_ros.hierarchy.state import HierarchyState
@@ -82,6 +82,8 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
             )  # fmt: skip
             if not d["active"]:
                 g = {k: arrays[f"hier_s{sid}_{k}"] for k in FIELDS}
+                # Version 1 and 2 files have no labelled share: their Gaussians decode as labelled.
+                g.update({k: arrays[f"hier_s{sid}_{k}"] for k in COMPACT_EXTRA if f"hier_s{sid}_{k}" in arrays})
                 sm.gaussians = CompactGaussians(g, anchor=np.asarray(d["anchor"]), float16=bool(d["float16"]))
                 sm.wall_ijk = arrays[f"hier_s{sid}_wall"]
             if f"hier_sf{sid}_keys" in arrays:

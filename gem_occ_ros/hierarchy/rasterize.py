@@ -38,9 +38,10 @@ def _first_at_least(qx: np.ndarray, v: int) -> int:
 
 @nb.njit(cache=True, parallel=True)
 def _splat_compact(
-    q: np.ndarray, cov_h: np.ndarray, lo_h: np.ndarray, prob8: np.ndarray, half: np.ndarray, anchor: np.ndarray,
-    mu_step: float, cov_scale: np.float32, max_ext: np.ndarray, bmin: np.ndarray, res: float, i_first: int,
-    i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int, logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+    q: np.ndarray, cov_h: np.ndarray, lo_h: np.ndarray, prob8: np.ndarray, share8: np.ndarray, share_scale: np.float32,
+    half: np.ndarray, anchor: np.ndarray, mu_step: float, cov_scale: np.float32, max_ext: np.ndarray, bmin: np.ndarray,
+    res: float, i_first: int, i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int, logp: np.ndarray,
+    wsum: np.ndarray, sem: np.ndarray,
 ) -> None:  # fmt: skip
     cutoff2 = cutoff * cutoff
     n_c = prob8.shape[1]
@@ -86,8 +87,9 @@ def _splat_compact(
             s = np.float32(0.0)
             for c in range(n_c):
                 s += np.float32(prob8[g, c])
+            sh = np.float32(share8[g]) / share_scale
             for c in range(n_c):
-                prob[c] = np.float32(prob8[g, c]) / s if s > 0 else np.float32(1.0 / n_c)
+                prob[c] = np.float32(prob8[g, c]) / s * sh if s > 0 else np.float32(0.0)
             splat_gaussian(mx, my, mz, ex, ey, ez, p, pi_g, prob, bmin, res, i_lo, i_hi, ny, nz, cutoff2, logp, wsum,
                            sem)  # fmt: skip
             g += 1
@@ -99,6 +101,7 @@ def splat_compact(
     anchor: np.ndarray,
     mu_step: float,
     cov_scale: float,
+    share_scale: float,
     max_sigma: np.ndarray,
     bbox_min: np.ndarray,
     shape: tuple[int, int, int],
@@ -109,10 +112,12 @@ def splat_compact(
     """Add compact Gaussians (``CompactGaussians`` float16 encoding, centres sorted by x) into box sums.
 
     Args:
-        arrays: ``mu`` (N, 3) int16, ``cov`` (N, 6) float16, ``logodds`` (N,) float16, ``prob`` (N, C) uint8.
+        arrays: ``mu`` (N, 3) int16, ``cov`` (N, 6) float16, ``logodds`` (N,) float16, ``prob`` (N, C) uint8,
+            ``share`` (N,) uint8 labelled share in units of 1 / ``share_scale``.
         anchor: (3,) origin of the centres (m).
         mu_step: Metres per centre step.
         cov_scale: m^2 per covariance unit.
+        share_scale: uint8 units of a whole labelled share.
         max_sigma: (3,) largest standard deviation per axis among them (m), bounds the search.
         bbox_min: (3,) minimum corner of the grid.
         shape: Its shape.
@@ -136,7 +141,8 @@ def splat_compact(
     if first >= last:
         return
     _splat_compact(
-        q, arrays["cov"].view(np.uint16), arrays["logodds"].view(np.uint16), arrays["prob"], HALF_TO_FLOAT32,
+        q, arrays["cov"].view(np.uint16), arrays["logodds"].view(np.uint16), arrays["prob"], arrays["share"],
+        np.float32(share_scale), HALF_TO_FLOAT32,
         anchor, float(mu_step), np.float32(cov_scale), max_ext, bmin, float(resolution), first, last, ny, nz,
         float(cutoff), splat_slabs(last - first), *sums,
     )  # fmt: skip

@@ -55,8 +55,8 @@ def labels_to_evidence(
     """Class distributions and confidence from a label image.
 
     A label c in 1..11 puts ``label_confidence`` on channel c-1 and spreads the rest evenly, so its
-    argmax is c again; labels 0 (empty), 255 (unknown), anything else, or no image at all give the
-    uniform distribution with ``unlabelled_confidence``.
+    argmax is c again; labels 0 (empty), 255 (unknown), anything else, or no image at all give an all-zero
+    row, the "no label" state (the pixel's depth is evidence, its class is not), with ``unlabelled_confidence``.
 
     Args:
         semantic: (H, W) uint8 labels or None.
@@ -66,20 +66,20 @@ def labels_to_evidence(
         unlabelled_confidence: eta of the other pixels.
 
     Returns:
-        sem_prob (H, W, 11) float32 and confidence (H, W) float32.
+        sem_prob (H, W, 11) float32 (rows sum to 1, or 0 where unlabelled) and confidence (H, W) float32.
     """
     h, w = shape
     if semantic is None:
-        prob = np.full((h, w, NUM_CLASSES), 1.0 / NUM_CLASSES, dtype=np.float32)
+        prob = np.zeros((h, w, NUM_CLASSES), dtype=np.float32)
         return prob, np.full((h, w), unlabelled_confidence, dtype=np.float32)
     semantic = np.asarray(semantic)
     if semantic.shape != (h, w):
         raise InputError(f"semantic: shape {semantic.shape} does not match the image {(h, w)}")
     labelled = (semantic >= 1) & (semantic <= NUM_CLASSES)
-    # Lookup table: row 0 = uniform (unlabelled), row c = one-hot-ish on class c.
+    # Lookup table: row 0 = no label (all zero), row c = one-hot-ish on class c.
     other = (1.0 - label_confidence) / (NUM_CLASSES - 1)
     table = np.full((NUM_CLASSES + 1, NUM_CLASSES), other, dtype=np.float32)
-    table[0] = 1.0 / NUM_CLASSES
+    table[0] = 0.0
     table[np.arange(1, NUM_CLASSES + 1), np.arange(NUM_CLASSES)] = label_confidence
     idx = np.where(labelled, semantic, 0).astype(np.intp)
     conf = np.where(labelled, np.float32(labelled_confidence), np.float32(unlabelled_confidence)).astype(np.float32)

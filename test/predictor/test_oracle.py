@@ -41,20 +41,21 @@ def test_oracle_reproduces_depth_and_labels() -> None:
     np.testing.assert_array_equal(ev.depth[finite], obs.depth[finite])
     assert np.all(ev.depth[~finite] == 0)
     assert ev.sem_prob.shape == (h, w, NUM_CLASSES) and ev.sem_prob.dtype == np.float32
-    np.testing.assert_allclose(ev.sem_prob.sum(-1), 1.0, atol=1e-5)
     labelled = (obs.semantic >= 1) & (obs.semantic <= NUM_CLASSES)
+    np.testing.assert_allclose(ev.sem_prob.sum(-1)[labelled], 1.0, atol=1e-5)
     np.testing.assert_array_equal(ev.sem_prob.argmax(-1)[labelled] + 1, obs.semantic[labelled])
     np.testing.assert_allclose(ev.sem_prob[labelled].max(-1), 0.9, atol=1e-6)
-    np.testing.assert_allclose(ev.sem_prob[~labelled], 1.0 / NUM_CLASSES, atol=1e-6)
+    # Labels 0 and 255 carry no label: an all-zero row, not a uniform guess.
+    assert np.all(ev.sem_prob[~labelled] == 0.0)
     assert np.all(ev.confidence[labelled] == 1.0) and np.all(ev.confidence[~labelled] == np.float32(0.3))
     assert ev.depth_sigma is None and ev.stamp == 1.5
     np.testing.assert_array_equal(ev.K, obs.K)
 
 
-def test_oracle_without_semantic_is_uniform_low_confidence() -> None:
+def test_oracle_without_semantic_is_unlabelled_low_confidence() -> None:
     cfg = PredictorConfig(mode="oracle", unlabelled_confidence=0.2, label_confidence=0.5)
     ev = get_predictor(cfg).predict(_obs(semantic=False))
-    np.testing.assert_allclose(ev.sem_prob, 1.0 / NUM_CLASSES, atol=1e-6)
+    assert ev.sem_prob.shape == (12, 16, NUM_CLASSES) and np.all(ev.sem_prob == 0.0)
     assert np.all(ev.confidence == np.float32(0.2))
 
 
