@@ -2,8 +2,8 @@
 
 Scenes: ``room`` (the analytic room of ``bench.room``, exact depth) or ``sim`` (the simulator's room, when
 ``gem_occ_ros.data.sim`` is present). For every resolution and pixel stride a fresh Mapper integrates the
-same frames; OctoMap (pyoctomap, ``insertPointCloud`` with the sensor origin, 0.05 m) integrates the same
-points (valid depth at that stride, within max range). Prints a table and writes it as JSON.
+same frames; OctoMap (the peer of ``eval.peers.octomap``: ``insertPointCloud`` with the sensor origin, 0.05 m)
+integrates the same points (valid depth at that stride, within max range). Prints a table and writes it as JSON.
 """
 
 from __future__ import annotations
@@ -99,17 +99,11 @@ def _stat(values: list[float]) -> dict[str, float]:
 def _octomap(
     frames: list[tuple[LocalEvidence, np.ndarray]], stride: int, max_range: float, skip: int
 ) -> dict[str, Any]:
-    import pyoctomap
+    from gem_occ_ros.eval.peers.octomap import OctoMapPeer
 
-    tree = pyoctomap.OcTree(0.05)
-    times = []
-    for ev, _ in frames:
-        pts = _points(ev, stride, max_range)
-        origin = ev.T_world_cam[:3, 3].astype(np.float64)
-        t = time.perf_counter()
-        tree.insertPointCloud(pts, origin, max_range=max_range)
-        times.append((time.perf_counter() - t) * 1e3)
-    return {"ms": _stat(times[skip:]), "memory_mb": tree.memoryUsage() / 1e6, "nodes": int(tree.size())}
+    peer = OctoMapPeer(resolution=0.05, max_range=max_range, pixel_stride=stride, discretize=False)
+    times = [peer.insert_points(_points(ev, stride, max_range), ev.T_world_cam[:3, 3]) for ev, _ in frames]
+    return {"ms": _stat(times[skip:]), "memory_mb": peer.tree.memoryUsage() / 1e6, "nodes": int(peer.tree.size())}
 
 
 def _gem(
