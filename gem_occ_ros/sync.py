@@ -6,7 +6,9 @@ Per camera, each image waits for its other streams:
   the nearest one within ``slop``. With ``pose_lookup`` (``pose_source: tf``) the pose is looked up in
   the TF buffer at the image stamp instead.
 - ``depth`` and ``semantic`` are optional: waited for up to ``optional_timeout`` while the stream is
-  active (it published within ``idle_timeout``), then the frame goes on without them.
+  active (it published within ``idle_timeout``), then the frame goes on without them. One named in
+  ``required`` (depth, when the predictor cannot work without it) is waited for as the required streams are,
+  and a frame without it is dropped (``no_depth``).
 
 Frames of all cameras within ``slop`` of one stamp form a group (pano-centric observation group);
 a group missing a camera for ``timeout`` goes on partial. Timeouts run in message time (the newest
@@ -128,6 +130,7 @@ class StampSynchronizer:
         max_pending: Images per camera waiting for their streams; more drop the oldest.
         pose_lookup: ``f(frame_id, stamp_ns) -> pose``, raising GemOccError while unavailable; replaces
             the pose stream (``pose_source: tf``).
+        required: Optional streams that a frame cannot go on without.
         on_drop: ``f(reason, camera, detail)`` called for every dropped frame.
     """
 
@@ -143,9 +146,13 @@ class StampSynchronizer:
         max_pending: int = 30,
         pose_lookup: Callable[[str, int], Any] | None = None,
         on_drop: Callable[[str, str, str], None] | None = None,
+        required: Sequence[str] = (),
     ) -> None:
         if not cameras:
             raise ValueError("StampSynchronizer: needs at least one camera")
+        if unknown := set(required) - set(OPTIONAL_STREAMS):
+            raise ValueError(f"StampSynchronizer: required streams must be among {OPTIONAL_STREAMS}, got {unknown}")
+        self._required = frozenset(required)
         self.cameras = list(cameras)
         self._slop = round(slop * NS_PER_S)
         self._timeout = round(timeout * NS_PER_S)
@@ -358,12 +365,15 @@ class StampSynchronizer:
         extras: dict[str, Any] = {}
         for stream in OPTIONAL_STREAMS:
             extras[stream] = None
-            if not self._active(cam, stream):
+            required = stream in self._required
+            if not required and not self._active(cam, stream):
                 continue
-            m, settled = self._match(cam.buffers[stream], p.stamp, opt_out)
+            m, settled = self._match(cam.buffers[stream], p.stamp, req_out if required else opt_out)
             if m is not None and settled:
                 extras[stream] = m.msg
                 used.append(m)
+            elif required and settled:
+                return (f"no_{stream}", f"no {stream} image within {self._slop / NS_PER_S:g} s of the image at {t_s}")
             elif not settled:
                 wait = True
         if wait:

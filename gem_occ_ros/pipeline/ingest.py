@@ -99,6 +99,7 @@ class Ingest:
             max_pending=nc.max_pending,
             pose_lookup=self._tf_pose if config.pose_source == "tf" else None,
             on_drop=self._on_sync_drop,
+            required=("depth",) if config.predictor.needs_depth else (),
         )
         self.last_pose: np.ndarray | None = None
         """T_map_cam of the newest synchronized frame (centre of the local publish scope)."""

@@ -25,6 +25,7 @@ DROP_REASONS: dict[str, str] = {
     "no_camera_info": "no camera_info for the image within the synchronizer's timeout",
     "no_pose": "no pose for the image within the synchronizer's timeout",
     "no_tf": "no TF for the image's pose",
+    "no_depth": "no depth image for the image within the synchronizer's timeout (``predictor.mode: oracle`` needs it)",
     "duplicate": "a second image with the same stamp",
     "sync_overflow": "more images waiting for their streams than ``node.max_pending``",
     "queue_full": "the worker is behind (``node.queue_policy: drop_oldest``)",

@@ -52,6 +52,12 @@ class PredictorConfig(ConfigSection):
     )
     min_confidence: float = param(0.0, "Pixels whose confidence eta is below this carry no evidence", min=0.0, max=1.0)
 
+    @property
+    def needs_depth(self) -> bool:
+        """Whether the mode takes its depth from the observation only (oracle): a frame without a depth image
+        cannot be integrated, so the synchronizer waits for depth as for a required stream."""
+        return self.mode == "oracle"
+
     def validate(self, *, prefix: str = "") -> None:
         if self.label_confidence * NUM_CLASSES < 1.0:
             raise ConfigError(

@@ -31,7 +31,7 @@ from gem_occ_ros.predictor.oracle import OraclePredictor
 
 FUZZ = settings(
     max_examples=120,
-    deadline=2000,
+    deadline=10_000,  # ms: one example on a loaded 2-core machine takes up to ~2 s
     derandomize=True,
     database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
