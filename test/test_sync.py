@@ -117,6 +117,43 @@ def test_never_seen_optional_stream_stops_being_waited_for():
     assert s.drops == {} and s.missing == {}  # a stream never heard of is not "missing"
 
 
+def test_a_required_depth_stream_is_waited_for_like_a_pose_then_the_frame_is_dropped():
+    """With depth required (predictor.mode: oracle), a frame never goes on without it: it waits the required
+    timeout, not the optional one, even while no depth was ever heard of, and is then dropped as no_depth."""
+    drops = []
+    s = make(["cam"], timeout=0.2, optional_timeout=0.05, required=("depth",), on_drop=lambda *a: drops.append(a))
+    for stream in ("camera_info", "pose"):
+        feed(s, "cam", stream, 0)
+    assert feed(s, "cam", "image", 0) == []  # no depth yet: waits
+    out = []
+    for stream in ("camera_info", "pose", "image"):
+        out += feed(s, "cam", stream, 100)  # past the optional timeout, within the required one
+    assert out == [] and s.drops == {}
+    # Depth at 100 completes the frame at 100 and settles the one at 0 (streams arrive in stamp order: no
+    # depth at 0 will come).
+    out += feed(s, "cam", "depth", 100)
+    assert [g.frames[0].stamp_ns for g in out] == [100 * MS]
+    assert out[0].frames[0].depth == "cam/depth@100"
+    assert s.drops == {"no_depth": 1}
+    assert drops[0][0] == "no_depth" and "no depth image within" in drops[0][2]
+
+
+def test_a_required_depth_that_never_comes_drops_the_frame_after_the_timeout():
+    s = make(["cam"], timeout=0.2, required=("depth",))
+    out = []
+    for t in (0, 100, 300):
+        for stream in ("camera_info", "pose", "image"):
+            out += feed(s, "cam", stream, t)
+    assert out == [] and s.drops == {"no_depth": 1}  # the frame at 0; 100 and 300 still wait
+    s.flush()
+    assert s.drops == {"no_depth": 3}
+
+
+def test_only_optional_streams_can_be_required():
+    with pytest.raises(ValueError, match="required streams must be among"):
+        make(["cam"], required=("pose",))
+
+
 def test_camera_info_latest_serves_a_latched_camera_info():
     s = make(["cam"], idle_timeout=0.5)
     feed(s, "cam", "camera_info", 0)  # published once
