@@ -123,6 +123,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from gem_occ_ros.config import MapperConfig
     from gem_occ_ros.data.metrics import json_safe
     from gem_occ_ros.data.sim import PANO_FACES, simulate
+    from gem_occ_ros.eval.evaluate import evaluate_map as evaluate_surface
+    from gem_occ_ros.eval.evaluate import sequence_target
     from gem_occ_ros.mapper import load_map
     from gem_occ_ros.viz.map_picture import render_map_picture
 
@@ -257,6 +259,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     with step("metrics against the simulator's ground truth, picture"):
         mapper = load_map(map_path)
         metrics = map_metrics(mapper, gt, sequence=seq)
+        surface = evaluate_surface(mapper, sequence_target(seq), latency=False)
         png = render_map_picture(mapper, out / "map.png", title=f"gem-occ demo: {seq.scene_id}")
     stamps = [float(fr.get("stamp", i)) for i, fr in enumerate(seq.meta.get("frames", []))]
     span = (max(stamps) - min(stamps)) / rate if len(stamps) > 1 and rate > 0 else 0.0
@@ -282,6 +285,9 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "iou_observed": metrics.get("observed", {}).get("iou"),
             "miou_observed": metrics.get("observed", {}).get("miou"),
             "metrics": metrics,
+            "iou_surface": surface["all_observed"]["iou"],
+            "miou_surface": surface["all_observed"]["miou"],
+            "surface": surface,
             "submap_graph": _graph_summary(graph_msg, markers_msg, graph_count),
             "map_submap_graph": _map_graph_summary(mapper),
             "node_exit": node_rc,
@@ -409,6 +415,11 @@ def _print_table(s: dict[str, Any]) -> None:
         ),
         ("IoU", f"{f(s['iou'], '.3f')} on voxels the map knows, {f(s['iou_observed'], '.3f')} on all the depth saw"),
         ("mIoU", f"{f(s['miou'], '.3f')} on voxels the map knows, {f(s['miou_observed'], '.3f')} on all the depth saw"),
+        (
+            "surface GT",
+            f"IoU {f(s['iou_surface'], '.3f')}, mIoU {f(s['miou_surface'], '.3f')} on all the depth saw "
+            "(docs/evaluation.md)",
+        ),
     ]
     if pano:
         rows.append(("submap graph", _graph_row(s.get("submap_graph"), s.get("map_submap_graph"))))
