@@ -29,7 +29,7 @@ def test_float16_encoding_round_trips_within_its_precision():
     st = _store()
     c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True)
     a = c.to_arrays()
-    assert c.memory_bytes() <= 44 * st.n
+    assert c.memory_bytes() <= 45 * st.n
     # Rows are stored in the order of their x centre (dense queries binary-search x-slabs).
     ref = {k: v[np.argsort(st.mu[:, 0], kind="stable")] for k, v in st.arrays().items()}
     assert np.all(np.diff(a["mu"][:, 0]) >= 0)
@@ -46,6 +46,29 @@ def test_float16_encoding_round_trips_within_its_precision():
     ref = {k: v[np.argsort(st.mu[:, 0], kind="stable")] for k, v in st.arrays().items()}
     full = CompactGaussians.from_store(st, anchor=np.zeros(3), float16=False).to_arrays()
     assert all(np.array_equal(full[k], v) for k, v in ref.items())
+
+
+def _shared_store(n: int = 3000, seed: int = 4) -> GaussianStore:
+    # Rows scaled to a labelled share: never labelled (0), partly (0.3), always (1).
+    st = _store(n, seed=seed)
+    st.prob[:] *= np.resize(np.array([0.0, 0.3, 1.0], np.float32), n)[:, None]
+    return st
+
+
+def test_the_labelled_share_survives_compaction():
+    st = _shared_store(600)
+    share = st.prob.sum(axis=1)
+    c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 0.0]), float16=True)
+    a = c.to_arrays()
+    order = np.argsort(st.mu[:, 0], kind="stable")
+    assert np.abs(a["prob"].sum(axis=1) - share[order]).max() <= 0.5 / 255 + 1e-6
+    assert np.all(a["prob"][share[order] == 0] == 0.0)
+    lab = share[order] > 0
+    assert np.array_equal(a["prob"][lab].argmax(axis=1), st.prob[order][lab].argmax(axis=1))
+    # Compact arrays without a share (map files of versions 1 and 2) decode as labelled.
+    old = {k: v for k, v in c.arrays().items() if k != "share"}
+    v2 = CompactGaussians(old, anchor=c.anchor, float16=True).to_arrays()
+    assert np.allclose(v2["prob"][lab].sum(axis=1), 1.0, atol=1e-5)
 
 
 def _free_cache(seed: int = 1) -> FreeSpaceCache:
@@ -91,7 +114,7 @@ def test_compact_splat_equals_the_decoded_store():
     from gem_occ_ros.core.config import CoreConfig
     from gem_occ_ros.core.query import accumulate_box_sums, box_sums, finish_box_sums
 
-    st = _store(3000, seed=4)
+    st = _shared_store(3000, seed=4)
     c = CompactGaussians.from_store(st, anchor=np.array([5.0, 0.0, 1.0]), float16=True)
     decoded = GaussianStore.from_arrays(c.to_arrays(), cell_size=0.1)
     cfg = CoreConfig()
