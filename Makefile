@@ -33,6 +33,8 @@ $(STAMP_IFACE): $(STAMP_DEPS) $(IFACE_SRC)
 
 $(STAMP_PROJECT): $(STAMP_IFACE) setup.py setup.cfg package.xml
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	@# Compile the numba kernels into their disk cache now, so the first node start only loads them.
+	$(VENV)/bin/gem-occ warm-up
 	@touch $@
 
 lint: venv

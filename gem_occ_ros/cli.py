@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("gem_occ_ros.bag.cli_play", "Publish a bag into the live ROS 2 graph"),
     "train": ("gem_occ_ros.predictor.cli_train", "Train the local predictor on HIOcc sequences"),
     "view": ("gem_occ_ros.viz.cli_view", "Render a saved map to a PNG"),
+    "warm-up": ("gem_occ_ros.pipeline.cli_warm_up", "Compile the mapping kernels ahead of the first node start"),
     "eval predictor": ("gem_occ_ros.predictor.cli_eval", "Held-out quality of the local predictor"),
     "eval map": ("gem_occ_ros.eval.cli", "Score a saved map against a sequence's surface ground truth"),
     "bench core": ("gem_occ_ros.bench.core", "Speed and memory of the memory core vs OctoMap"),
