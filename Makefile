@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export FASTRTPS_DEFAULT_PROFILES_FILE := $(CURDIR)/config/fastdds_localhost.xml
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: venv test lint typecheck format demo clean
+.PHONY: venv test lint typecheck format demo clean bench-deps
 
 venv: $(STAMP_PROJECT)
 
@@ -55,6 +55,12 @@ test: venv lint
 
 demo: venv
 	$(VENV)/bin/gem-occ demo
+
+# Optional peers (Open3D TSDF) and dask for `gem-occ bench suite` / `bench quality` (requirements-bench.txt).
+bench-deps: venv
+	@$(PY) -c "import ctypes; ctypes.CDLL('libusb-1.0.so.0')" 2>/dev/null || \
+		echo "bench-deps: libusb-1.0-0 is missing (open3d needs it): apt-get install libusb-1.0-0"
+	$(PY) -m pip install -q -r requirements-bench.txt
 
 clean:
 	rm -rf build out .pytest_cache

@@ -34,6 +34,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench predictor": ("gem_occ_ros.bench.predictor", "Speed of the local predictor"),
     "bench node": ("gem_occ_ros.bench.node", "End-to-end node rate over ROS 2"),
     "bench building": ("gem_occ_ros.bench.building", "Hierarchical vs flat memory on simulated buildings"),
+    "bench suite": ("gem_occ_ros.bench.suite", "GEM-Occ vs baselines, ablations, OctoMap and Open3D on fixed seeds"),
+    "bench quality": ("gem_occ_ros.bench.quality", "Free accuracy, 7-Scenes depth consistency, floor IoU vs peers"),
 }
 
 

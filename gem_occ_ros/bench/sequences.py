@@ -134,6 +134,7 @@ def run_sequence(
         "spec": asdict(spec),
         "key": spec.key,
         "grid": grid.to_dict(),
+        "grid_m3": float(np.prod(grid.extent)),
         "methods": {},
         "skipped": {},
     }

@@ -29,13 +29,13 @@ class OctoMapPeer:
         resolution: Leaf size (m).
         max_range: Depth beyond this is dropped (as GEM-Occ's ``max_range``).
         pixel_stride: Every n-th pixel in u and v is inserted.
-        discretize: OctoMap's option to bin points to keys before ray casting (the faster insertion).
+        discretize: OctoMap's option to bin points to keys before ray casting (faster, coarser; off by default).
     """
 
     name = "OctoMap"
 
     def __init__(
-        self, *, resolution: float = 0.05, max_range: float = 5.0, pixel_stride: int = 1, discretize: bool = True
+        self, *, resolution: float = 0.05, max_range: float = 5.0, pixel_stride: int = 1, discretize: bool = False
     ) -> None:
         self.resolution = float(resolution)
         self.max_range = float(max_range)
