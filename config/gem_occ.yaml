@@ -106,6 +106,7 @@ gem_occ:
       local_radius: 4.0            # m half-width of the local scope around the camera
       max_publish_cells: 1000000
       grid_scope: local            # gem_occ/occupancy_grid: local (local_radius) | map | off
+      grid_period: 5.0             # s between two grids; 0 = with every cloud
       grid_resolution: 0.05        # m
       grid_min_z: 0.1              # m: height band projected into the grid (map frame)
       grid_max_z: 1.8

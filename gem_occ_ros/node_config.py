@@ -117,6 +117,14 @@ class NodeConfig(ConfigSection):
         "the latest camera; map = the whole map; off = not published",
         choices=("local", "map", "off"),
     )
+    grid_period: float = param(
+        5.0,
+        "Seconds between two gem_occ/occupancy_grid messages (sent with a voxel cloud once this has passed); the "
+        "projection holds the map for about 0.2 s per 8 x 8 m, so a grid with every cloud slows integration; "
+        "0 = with every cloud",
+        min=0.0,
+        max=3600.0,
+    )
     grid_resolution: float = param(0.05, "Cell size (m) of gem_occ/occupancy_grid", min=0.01, max=2.0)
     grid_min_z: float = param(
         0.1, "Bottom (m, map frame) of the height band projected into the grid", min=-100.0, max=100.0

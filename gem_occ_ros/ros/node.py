@@ -8,6 +8,7 @@ timers answering while a frame integrates (the map is behind the pipeline's lock
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -116,6 +117,9 @@ class GemOccNode(Node):
         self._published_version = -1
         self._published_pose: np.ndarray | None = None
         self._saved_version = 0
+        self._grid_sent = -math.inf  # monotonic time of the last grid
+        self._grid_stale = False  # the map or camera changed since the last grid
+        self._publish_ms = {"cloud": 0.0, "graph": 0.0, "grid": 0.0}  # the last publish of each, for /diagnostics
 
         # Warm up first, then open the inputs and services: the first warm-up after an install compiles the
         # numba kernels (~45 s), and a node whose topics exist while it cannot spin loses whatever is sent
@@ -260,6 +264,7 @@ class GemOccNode(Node):
             return
         self.pipeline.update_settings(changes)
         self._published_version = -1  # the next publish tick sends the outputs with the new settings
+        self._grid_sent = -math.inf  # the grid too, whatever node.grid_period says
         if "publish_rate" in changes:
             self._set_publish_rate(self.config.publish_rate)
         self.get_logger().info("parameters changed: " + ", ".join(f"{k} = {v!r}" for k, v in changes.items()))
@@ -279,28 +284,39 @@ class GemOccNode(Node):
 
     # ----------------------------------------------------------------- outputs
     def publish_map(self, *, force: bool = False) -> None:
-        """Publish occupied voxels, the occupancy grid (unless ``node.grid_scope`` is off), the submap graph and
-        its markers when the map or the camera changed."""
+        """Publish occupied voxels, the submap graph and its markers when the map or the camera changed, and the
+        occupancy grid (unless ``node.grid_scope`` is off) once ``node.grid_period`` has passed since the last
+        one: a change the period held back goes out at the first tick after it, even with no change since."""
         version, pose = self.pipeline.map_version, self.pipeline.last_pose
         moved = pose is not None and (
             self._published_pose is None or np.linalg.norm(pose[:3, 3] - self._published_pose[:3, 3]) > 0.25
         )
-        if not force and version == self._published_version and not moved:
-            return
-        self._published_version = version
-        self._published_pose = None if pose is None else pose.copy()
         cfg, stamp = self.config, self._stamp()
-        xyz, labels, p_occ = self.pipeline.occupied_voxels()
-        self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
-        submaps, edges, active = self.pipeline.submap_graph()
-        graph = submap_graph_msg(submaps, edges, active=active, frame_id=cfg.map_frame, stamp=stamp)
-        self.graph_pub.publish(graph)
-        self.markers_pub.publish(graph_markers(graph))
+        if force or version != self._published_version or moved:
+            self._published_version = version
+            self._published_pose = None if pose is None else pose.copy()
+            t0 = time.perf_counter()
+            xyz, labels, p_occ = self.pipeline.occupied_voxels()
+            self.cloud_pub.publish(ma.voxels_to_pointcloud2(xyz, labels, p_occ, stamp=stamp, frame_id=cfg.map_frame))
+            t1 = time.perf_counter()
+            submaps, edges, active = self.pipeline.submap_graph()
+            graph = submap_graph_msg(submaps, edges, active=active, frame_id=cfg.map_frame, stamp=stamp)
+            self.graph_pub.publish(graph)
+            self.markers_pub.publish(graph_markers(graph))
+            self._publish_ms["cloud"] = 1e3 * (t1 - t0)
+            self._publish_ms["graph"] = 1e3 * (time.perf_counter() - t1)
+            self._grid_stale = True
         # Last: a grid the box query refuses (a band too large to sample) holds back none of the others.
-        grid = self.pipeline.occupancy_grid()
-        if grid is not None:
-            stamp_ns = ma.stamp_to_ns(stamp)
-            self.grid_pub.publish(ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=cfg.map_frame))
+        now = time.monotonic()
+        if self._grid_stale and (force or now - self._grid_sent >= cfg.node.grid_period):
+            self._grid_stale = False
+            t2 = time.perf_counter()
+            grid = self.pipeline.occupancy_grid()
+            if grid is not None:
+                self._grid_sent = now
+                stamp_ns = ma.stamp_to_ns(stamp)
+                self.grid_pub.publish(ma.occupancy_grid_msg(grid, stamp_ns=stamp_ns, frame_id=cfg.map_frame))
+                self._publish_ms["grid"] = 1e3 * (time.perf_counter() - t2)
 
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics from the pipeline counters."""
@@ -314,6 +330,7 @@ class GemOccNode(Node):
             "queries_busy.line_full": gate.refused_full,
             "queries_busy.wait_timeout": gate.refused_timeout,
             "query_wait_ms_max": 1e3 * gate.max_wait_s,
+            **{f"publish_ms.{k}": v for k, v in self._publish_ms.items()},
         }
         stats = self.pipeline.stats()
         msg = self._diag.build(stats, time.monotonic(), stamp=self.get_clock().now().to_msg(), extra=extra)

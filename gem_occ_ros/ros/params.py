@@ -51,6 +51,7 @@ RUNTIME_PARAMETERS = frozenset(
         "node.local_radius",
         "node.publish_resolution",
         "node.grid_scope",
+        "node.grid_period",
         "node.grid_resolution",
         "node.grid_min_z",
         "node.grid_max_z",
