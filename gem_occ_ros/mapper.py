@@ -94,18 +94,23 @@ class Mapper:
 
     def integrate(self, obs: Observation | ObservationGroup) -> IntegrateStats:
         """Integrate one observation or pano-centric group; InputError (map unchanged) on a bad observation."""
-        members = list(obs) if isinstance(obs, ObservationGroup) else [obs]
-        for o in members:
-            if not isinstance(o, Observation):
-                raise InputError(f"integrate: expected Observation or ObservationGroup, got {type(o).__name__}")
-            o.validate()
         t0 = time.perf_counter()
-        evidences = [self.predictor.predict(o) for o in members]
+        evidences = self.predict(obs)
         t_pred = (time.perf_counter() - t0) * 1e3
         stats = self.integrate_evidence(evidences)
         stats.ms["predictor"] = t_pred
         stats.ms["total"] = stats.ms.get("total", 0.0) + t_pred
         return stats
+
+    def predict(self, obs: Observation | ObservationGroup) -> list[LocalEvidence]:
+        """Validate ``obs`` and run the predictor on each of its cameras; reads nothing of the memory, so a caller
+        may run it outside the lock it integrates under (InputError on a bad observation)."""
+        members = list(obs) if isinstance(obs, ObservationGroup) else [obs]
+        for o in members:
+            if not isinstance(o, Observation):
+                raise InputError(f"integrate: expected Observation or ObservationGroup, got {type(o).__name__}")
+            o.validate()
+        return [self.predictor.predict(o) for o in members]
 
     def integrate_evidence(self, evidences: list[LocalEvidence] | LocalEvidence) -> IntegrateStats:
         """Fuse the evidence of one observation (all sub-cameras of a group together) into the memory."""

@@ -225,18 +225,37 @@ def test_multi_camera_group():
     assert seen(m)[0].stamp == seen(m)[1].stamp != seen(m)[2].stamp
 
 
-def test_queries_wait_for_the_frame_in_flight():
-    slow = RecordingPredictor(delay=0.2)
+def test_queries_answer_during_the_prediction_and_wait_for_the_fusion():
+    """A frame takes the map only to fuse: a query during its prediction answers at once from the map as it was;
+    one during its fusion waits for the whole frame, never seeing it half-integrated."""
+    slow = RecordingPredictor(delay=1.0)
     m = flat_mapper(slow)
     p = MappingPipeline(config(), mapper=m)
     feed(p, ROOM.observation(0, 1))
+    fusing, release = threading.Event(), threading.Event()
+    fuse = m.integrate_evidence
+
+    def held_fuse(evidences):  # the fusion step, held open until the test lets it finish
+        fusing.set()
+        release.wait(10)
+        return fuse(evidences)
+
+    m.integrate_evidence = held_fuse
     worker = threading.Thread(target=p.process_next)
     worker.start()
-    assert slow.started.wait(10)  # the worker is inside integrate now
+    assert slow.started.wait(10)  # the worker is predicting now
     p.query(np.zeros((3, 3)))
-    assert m.frames == 1  # the query waited for the whole frame, not a half-integrated map
+    assert m.frames == 0 and not slow.seen  # answered while the predictor was still at work
+    assert fusing.wait(10)
+    answered = threading.Event()
+    frames_seen: list[int] = []
+    q = threading.Thread(target=lambda: (p.query(np.zeros((3, 3))), frames_seen.append(m.frames), answered.set()))
+    q.start()
+    assert not answered.wait(0.3)  # waits for the frame in flight
+    release.set()
     worker.join()
-    assert len(seen(m)) == 1
+    q.join()
+    assert frames_seen == [1] and len(seen(m)) == 1
 
 
 def test_rate_limited_log():
@@ -399,3 +418,14 @@ def test_box_cells_of_huge_boxes_is_counted_or_refused():
     assert p.box_cells(np.zeros(3), np.array([1e300, 1.0, 1.0]), 1e-6) > 10**317
     with pytest.raises(InputError, match="more cells than can be counted"):
         p.box_cells(np.zeros(3), np.array([1e300, 1.0, 1.0]), 1e-45)
+
+
+def test_stats_break_the_integrate_time_down_by_stage():
+    p = MappingPipeline(config(), mapper=flat_mapper(RecordingPredictor(delay=0.05)))
+    for i in range(2):
+        feed(p, ROOM.observation(i, 2))
+        p.drain()
+    ms = p.stats().stage_ms
+    assert {"predictor", "wait_map", "evidence", "free_space", "match_fuse", "total"} <= set(ms), ms
+    assert ms["predictor"] >= 50.0  # the predictor's own sleep is in its stage
+    assert ms["total"] >= ms["predictor"] + ms["evidence"]

@@ -302,6 +302,7 @@ class MappingPipeline:
         c = self._counters
         with c.lock:
             lat = list(c.latencies)
+            stages = list(c.stage_ms)
             return PipelineStats(
                 received=dict(c.received),
                 frames_synced=c.frames_synced,
@@ -317,4 +318,5 @@ class MappingPipeline:
                 num_gaussians=n,
                 memory_mb=mb,
                 map_version=self._map.version,
+                stage_ms={k: sum(st.get(k, 0.0) for st in stages) / len(stages) for k in sorted(set().union(*stages))},
             )

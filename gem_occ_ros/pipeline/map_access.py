@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,6 +23,7 @@ from gem_occ_ros.tf_buffer import TransformBuffer, TransformError
 from gem_occ_ros.types import Observation, ObservationGroup, QueryResult
 
 if TYPE_CHECKING:
+    from gem_occ_ros.core.steps import IntegrateStats
     from gem_occ_ros.mapper import Mapper
 
 __all__ = ["Box", "MapAccess", "SubmapGraph"]
@@ -98,11 +100,23 @@ class MapAccess:
         """Increments whenever the map changes."""
         return self._version
 
-    def integrate(self, item: Observation | ObservationGroup) -> None:
-        """Integrate one frame (errors propagate; the map is unchanged on a bad observation)."""
+    def integrate(self, item: Observation | ObservationGroup) -> IntegrateStats:
+        """Integrate one frame (errors propagate; the map is unchanged on a bad observation).
+
+        The predictor runs before the lock is taken (it reads nothing of the map), so queries and the outputs
+        wait only for the fusion. Returns the memory's stats, whose ``ms`` also has ``predictor`` and
+        ``wait_map`` (the time spent waiting for the lock).
+        """
+        t0 = time.perf_counter()
+        evidences = self._mapper.predict(item)
+        t1 = time.perf_counter()
         with self.lock:
-            self._mapper.integrate(item)
+            t2 = time.perf_counter()
+            stats = self._mapper.integrate_evidence(evidences)
             self._version += 1
+        stats.ms["predictor"], stats.ms["wait_map"] = 1e3 * (t1 - t0), 1e3 * (t2 - t1)
+        stats.ms["total"] = stats.ms.get("total", 0.0) + stats.ms["predictor"]
+        return stats
 
     def size(self) -> tuple[int, float]:
         """(Gaussians, memory in MB) of the map."""

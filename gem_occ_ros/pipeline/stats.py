@@ -6,7 +6,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["DROP_REASONS", "Counters", "PipelineStats", "RateLimitedLog"]
 
@@ -75,6 +75,10 @@ class PipelineStats:
         partial_groups: Groups integrated without every camera.
         queue_length: Frames waiting for the worker.
         latency_last / latency_mean / latency_max: Integrate time (s) over the recent window.
+        stage_ms: Mean time (ms) of each stage of an integrate over the same window: ``predictor``,
+            ``wait_map`` (waiting for the map's lock, held by queries and the outputs), the memory's own
+            stages (``evidence``, ``free_space``, ``match_fuse``, ``maintenance``, ``cache``, ``hierarchy``) and
+            ``total``.
         num_gaussians: Gaussians in the map.
         memory_mb: Map memory (MB).
         map_version: Increments on every change of the map (integrate, reset, load).
@@ -94,6 +98,7 @@ class PipelineStats:
     num_gaussians: int
     memory_mb: float
     map_version: int
+    stage_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def dropped(self) -> int:
@@ -116,6 +121,7 @@ class Counters:
         self.frames_synced = 0
         self.integrated = 0
         self.latencies: deque[float] = deque(maxlen=100)
+        self.stage_ms: deque[dict[str, float]] = deque(maxlen=100)  # IntegrateStats.ms of the same frames
 
     def drop(self, reason: str, detail: str, n: int = 1) -> None:
         """Count ``n`` frames dropped for ``reason`` and warn; the caller holds :attr:`lock`."""

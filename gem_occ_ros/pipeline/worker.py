@@ -104,7 +104,7 @@ class FrameQueue:
         c = self._counters
         t0 = time.perf_counter()
         try:
-            self._map.integrate(item)
+            stats = self._map.integrate(item)
         except GemOccError as exc:
             with c.lock:
                 c.drop("integrate_error", f"frame at {item.stamp:.6f} s: {exc}")
@@ -119,3 +119,4 @@ class FrameQueue:
         with c.lock:
             c.integrated += 1
             c.latencies.append(dt)
+            c.stage_ms.append(dict(stats.ms))

@@ -74,6 +74,7 @@ class DiagnosticsReporter:
             _kv("partial_groups", stats.partial_groups),
             _kv("map_version", stats.map_version),
         ]
+        values += [_kv(f"integrate_ms_mean.{k}", v) for k, v in stats.stage_ms.items()]
         values += [_kv(f"dropped.{k}", v) for k, v in sorted(stats.drops.items())]
         for key, n in sorted(stats.received.items()):
             values.append(_kv(f"rate_hz.{key}", rate(n, prev.received.get(key, 0) if prev else 0)))
