@@ -154,6 +154,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "lost_in_transport": int(published - received),
         "integrate_ms_mean": num("integrate_ms_mean"),
         "integrate_ms_max": num("integrate_ms_max"),
+        "integrate_ms_by_stage": {
+            k.split(".", 1)[1]: float(v) for k, v in d.items() if k.startswith("integrate_ms_mean.")
+        },
+        "publish_ms": {k.split(".", 1)[1]: float(v) for k, v in d.items() if k.startswith("publish_ms.")},
         "queries": len(latencies),
         "query_failures": failures,
         "query_points": args.query_points,
@@ -175,6 +179,11 @@ def _table(r: dict[str, Any]) -> str:
         ("integrated", f"{r['integrated']} ({r['integrated_hz']:.1f} Hz while publishing)"),
         ("dropped", f"{r['dropped']} ({100 * r['drop_rate']:.0f}% of synced; {r['drops'] or 'none'})"),
         ("integrate ms mean / max", f"{r['integrate_ms_mean']:.1f} / {r['integrate_ms_max']:.1f}"),
+        (
+            "  by stage (ms, mean)",
+            ", ".join(f"{k} {v:.1f}" for k, v in r["integrate_ms_by_stage"].items() if k != "total") or "n/a",
+        ),
+        ("last publish (ms)", ", ".join(f"{k} {v:.0f}" for k, v in r["publish_ms"].items()) or "n/a"),
         (
             f"query {r['query_points']} pts ms p50/p95/max",
             f"{r['query_ms_p50']:.1f} / {r['query_ms_p95']:.1f} / {r['query_ms_max']:.1f} ({r['queries']} queries)",
