@@ -21,16 +21,29 @@ from typing import Any
 from gem_occ_ros.bench.realdata import seven_scenes
 from gem_occ_ros.bench.report import markdown_table
 from gem_occ_ros.bench.sequences import SequenceSpec
-from gem_occ_ros.bench.suite import run_jobs
+from gem_occ_ros.bench.tasks import run_jobs
 
-__all__ = ["FLOOR", "FREE_SPACE", "add_arguments", "main", "quality_markdown", "run_quality"]
+__all__ = [
+    "FLOOR",
+    "FREE_SPACE",
+    "QUALITY_METHODS",
+    "REAL_METHODS",
+    "add_arguments",
+    "main",
+    "quality_markdown",
+    "run_quality",
+]
 
 FREE_SPACE = SequenceSpec("building", 5, 60, 320, 240, "clean")
 FLOOR = SequenceSpec("building", 0, 150, 320, 240, "clean")
+QUALITY_METHODS = ["gem_occ", "octomap"]
+REAL_METHODS = ["gem_occ", "open3d_tsdf", "octomap"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--realdata", default="../shared/realdata", help="real-data folder (7-Scenes)")
+    parser.add_argument(
+        "--realdata", required=True, help="the real-data folder holding tsdf-fusion-python_7scenes (see its README)"
+    )
     parser.add_argument("--workers", type=int, default=0, help="dask LocalCluster workers for the two simulations")
     parser.add_argument("--scheduler", default="", help="address of a running dask scheduler")
     parser.add_argument("--json", default="out/bench/quality.json", help="where to write the results")
@@ -40,9 +53,9 @@ def run_quality(*, realdata: str, workers: int = 0, scheduler: str = "") -> dict
     """The three figures (JSON data)."""
     t0 = time.perf_counter()
     free, floor = run_jobs(
-        [(FREE_SPACE, ["gem_occ", "octomap"]), (FLOOR, ["gem_occ", "octomap"])], workers=workers, scheduler=scheduler
+        [(FREE_SPACE, QUALITY_METHODS), (FLOOR, QUALITY_METHODS)], workers=workers, scheduler=scheduler
     )
-    real = seven_scenes(realdata, ["gem_occ", "open3d_tsdf", "octomap"])
+    real = seven_scenes(realdata, REAL_METHODS)
     return {"free_space": free, "floor": floor, "seven_scenes": real, "seconds": time.perf_counter() - t0}
 
 

@@ -122,7 +122,7 @@ def make_mapper(key: str) -> FrameMapper:
 
 
 def run_sequence(
-    spec: SequenceSpec, methods: list[str], *, checkpoints: int = 5, resolution: float = 0.05
+    spec: SequenceSpec, methods: list[str], *, checkpoints: int = 4, resolution: float = 0.05
 ) -> dict[str, Any]:
     """Render ``spec``, run each method on it and score it; a missing peer is reported as skipped."""
     t0 = time.perf_counter()
