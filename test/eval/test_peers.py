@@ -52,3 +52,18 @@ def test_open3d_tsdf_has_the_surface_and_free_space_only_near_it() -> None:
     # Free only within the truncation band in front of the wall; nothing known far behind it; no labels.
     assert r.state.tolist() == [STATE_UNKNOWN, STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN]
     assert not r.label.any()
+
+
+def test_a_missing_peer_is_skipped_with_the_install_command() -> None:
+    import subprocess
+    import sys
+
+    # A fresh interpreter where open3d cannot be imported (as after a plain `make venv`).
+    code = (
+        "import sys; sys.modules['open3d'] = None\n"
+        "from gem_occ_ros.eval.peers import PeerUnavailableError, make_peer, peer_status\n"
+        "print(peer_status('open3d_tsdf'))\n"
+        "try:\n    make_peer('open3d_tsdf')\nexcept PeerUnavailableError as e:\n    print('raised', e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120).stdout
+    assert "make bench-deps" in out and "raised open3d_tsdf" in out, out
