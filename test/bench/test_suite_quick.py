@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from gem_occ_ros.bench.report import plot_suite
 from gem_occ_ros.bench.suite import QUICK, run_suite, suite_markdown
 
 
@@ -28,6 +29,9 @@ def test_quick_suite_writes_a_row_per_method(quick: dict, tmp_path: Path) -> Non
         assert f"| {m['name']} |" in md
     (tmp_path / "suite.json").write_text(json.dumps(quick))
     assert json.loads((tmp_path / "suite.json").read_text())["runs"][0]["key"] == run["key"]
+    plots = plot_suite(quick["runs"], tmp_path / "plots")
+    assert {p.name for p in plots} >= {"progress.png", "per_class.png", "cost_vs_length.png"}
+    assert all(p.stat().st_size > 1000 for p in plots)
 
 
 def test_gem_occ_beats_the_voxel_baselines_on_noisy_labels(quick: dict) -> None:
