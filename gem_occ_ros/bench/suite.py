@@ -180,6 +180,20 @@ def benchmarks_markdown(res: dict[str, Any], *, command: str, plots: list[Path],
         " is the shared real-data folder the tests read (its README describes each data set).",
         "",
     ]
+    lines += [
+        "Methods: **GEM-Occ** (default configuration, hierarchical memory, oracle predictor: depth and labels of the"
+        " frames); **GEM-Occ flat memory** (one Gaussian store); **per-frame** (5 cm voxels, the last frame that saw a"
+        " voxel sets its state and label); **pointmap fusion** (5 cm log-odds voxels with OctoMap's hit/miss and a"
+        " label histogram per voxel); **OctoMap** (pyoctomap 1.2.2, 0.05 m, `insertPointCloud` of every valid pixel"
+        " from the camera centre, majority label per voxel from the same label images); **Open3D TSDF** (open3d-cpu"
+        " 0.20.0 VoxelBlockGrid, 0.05 m, truncation 4 voxels; OCCUPIED where the signed distance is within one voxel"
+        " behind to half a voxel in front of the surface). Ablations (first room only) are switches of GEM-Occ's"
+        " configuration (`gem_occ_ros/eval/baselines.py`): no free-space evidence (`dl_free` 0 and no FREE answers),"
+        " no confidence weighting (every evidence confidence 1: identical to GEM-Occ when the oracle gives every"
+        " labelled pixel the same confidence), no merge/prune (`maintenance_period` 0), voxel-like evidence"
+        " (isotropic 2.5 cm sigma, one evidence per 5 cm voxel).",
+        "",
+    ]
     q = quality_part(res)
     if q is not None:
         lines += ["## Map quality: the three figures of `gem-occ bench quality`", "", quality_markdown(q)]
