@@ -9,11 +9,13 @@ with the visible free segment [0, D - k s_m] is beta = Phi((D - k s_m - z_j) / s
 Gaussians behind the hit get beta ~ 0 and are untouched; updates with beta < ``free_min_beta`` are dropped.
 Then l_j -= beta Delta l_free (clamped) and the Gaussian's free-contradiction count goes up.
 
-The cache is a hash of coarse voxels (``free_voxel``), each with a ray count and a 4x4x4 bit mask of
-sub-cells crossed by free rays; it is never a dense tensor. Rays (every ``free_ray_stride``-th pixel) mark
-sub-cells up to D - (k s_m + sub-cell diagonal), so a marked sub-cell lies before the hit. A query point is
-FREE only where its sub-cell is marked and its voxel has at least ``free_min_count`` rays; everything never
-crossed, in particular space behind a first hit, stays UNKNOWN.
+The cache is a hash of coarse voxels (``free_voxel``), each with a view count and a 4x4x4 bit mask of free
+sub-cells; it is never a dense tensor. Each image marks the sub-cells it proves free by projection
+(``core.free_carve``): a sub-cell is free when all of it lies in front of D - k s_m over every pixel it
+covers, so a marked sub-cell lies before the hit, and every such sub-cell of the frustum is marked whatever
+its distance. A query point is FREE only where its sub-cell is marked and its voxel was marked by at least
+``free_min_count`` views; everything never seen through, in particular space behind a first hit, stays
+UNKNOWN.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import clean_depth
+from gem_occ_ros.core.free_carve import carve_frame, free_limit_pyramid, merge_masks
 from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
 from gem_occ_ros.core.store_views import FreeBetaRows
@@ -141,71 +144,6 @@ def apply_free_beta(store: FreeBetaRows, beta: np.ndarray, cfg: CoreConfig) -> i
 # ---------------------------------------------------------------------------------------- the free cache
 
 
-@nb.njit(cache=True)
-def _march(
-    depth: np.ndarray, sig: np.ndarray, K: np.ndarray, T: np.ndarray, stride: int, vox: float, k_margin: float,
-    keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, used: int, max_used: int, start: int,
-) -> tuple[int, int, int]:  # fmt: skip
-    """March the rays of every ``stride``-th pixel (row-major ray index) from ray ``start`` on; stop before a
-    ray that could overfill the table. Returns (next ray, used slots, rays cast)."""
-    h, w = depth.shape
-    off = stride // 2
-    nu = (w - off + stride - 1) // stride
-    nv = (h - off + stride - 1) // stride
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    sub = vox / 4.0
-    step = sub  # one sample per sub-cell length: a corner clipped by a ray may stay unmarked (conservative)
-    diag = math.sqrt(3.0) * sub
-    inv_vox = 1.0 / vox
-    ox, oy, oz = T[0, 3], T[1, 3], T[2, 3]
-    cast = 0
-    for r in range(start, nu * nv):
-        v = off + (r // nu) * stride
-        u = off + (r % nu) * stride
-        d = depth[v, u]
-        if not d > 0:
-            continue
-        xc = (u - cx) / fx
-        yc = (v - cy) / fy
-        dx = T[0, 0] * xc + T[0, 1] * yc + T[0, 2]
-        dy = T[1, 0] * xc + T[1, 1] * yc + T[1, 2]
-        dz = T[2, 0] * xc + T[2, 1] * yc + T[2, 2]
-        nr = math.sqrt(dx * dx + dy * dy + dz * dz)
-        s_end = d * nr - (k_margin * sig[v, u] + diag)
-        if s_end <= 0.0:
-            continue
-        n_steps = int(s_end / step) + 1
-        # Worst case: every step enters a new voxel.
-        if used + n_steps > max_used:
-            return r, used, cast
-        cast += 1
-        dx /= nr
-        dy /= nr
-        dz /= nr
-        last = -1
-        slot = -1
-        for q in range(n_steps):
-            s = min(q * step, s_end)
-            fxv = (ox + s * dx) * inv_vox
-            fyv = (oy + s * dy) * inv_vox
-            fzv = (oz + s * dz) * inv_vox
-            ix = int(np.floor(fxv))
-            iy = int(np.floor(fyv))
-            iz = int(np.floor(fzv))
-            k = cell_key(ix, iy, iz)
-            if k != last:
-                slot, new = insert_slot(keys, k)
-                if new:
-                    used += 1
-                counts[slot] += 1
-                last = k
-            bx = min(int((fxv - ix) * 4.0), 3)
-            by = min(int((fyv - iy) * 4.0), 3)
-            bz = min(int((fzv - iz) * 4.0), 3)
-            masks[slot] |= np.int64(1) << np.int64(bx * 16 + by * 4 + bz)
-    return nu * nv, used, cast
-
-
 @nb.njit(cache=True, parallel=True)
 def _lookup(
     points: np.ndarray, keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, vox: float, min_count: int
@@ -231,7 +169,7 @@ def _lookup(
 
 
 class FreeSpaceCache:
-    """Sparse free-space cache R_free: hashed coarse voxels with ray counts and 4x4x4 free sub-cell masks.
+    """Sparse free-space cache R_free: hashed coarse voxels with view counts and 4x4x4 free sub-cell masks.
 
     Self-contained like GaussianStore, so a submap can own one.
 
@@ -255,28 +193,19 @@ class FreeSpaceCache:
     def integrate(
         self, ev: LocalEvidence, cfg: CoreConfig, *, cleaned: tuple[np.ndarray, np.ndarray] | None = None
     ) -> int:
-        """Cast the free-space rays of ``ev`` (every ``free_ray_stride``-th valid pixel); returns rays cast."""
+        """Mark the sub-cells ``ev`` proves free (``core.free_carve``); returns how many voxels it marked."""
         depth, sig = cleaned if cleaned is not None else clean_depth(ev, cfg)
-        K = np.asarray(ev.K, dtype=np.float64)
-        T = np.asarray(ev.T_world_cam, dtype=np.float64)
-        s = int(cfg.free_ray_stride)
-        total = (depth.shape[0] - s // 2 + s - 1) // s * ((depth.shape[1] - s // 2 + s - 1) // s)
-        start = cast = 0
-        while start < total:
-            self._keys, self._vals = grow_table(self._keys, self._vals, self.used, 4096)
+        pyramid = free_limit_pyramid(depth, sig, float(cfg.free_margin))
+        marked = 0
+        for masks, v0 in carve_frame(pyramid, ev.K, ev.T_world_cam, voxel=self.voxel):
+            self._keys, self._vals = grow_table(self._keys, self._vals, self.used, int(np.count_nonzero(masks)))
             # Column views: the kernel writes through them into the table.
-            start, self.used, c = _march(
-                depth, sig, K, T, s, self.voxel, float(cfg.free_margin),
-                self._keys, self._vals[:, 0], self._vals[:, 1], self.used, self._keys.shape[0] // 2, start,
-            )  # fmt: skip
-            cast += c
-            if start < total:
-                # Table half full: grow it before going on.
-                self._keys, self._vals = grow_table(self._keys, self._vals, self._keys.shape[0], 4096)
-        return int(cast)
+            self.used, m = merge_masks(masks, v0, self._keys, self._vals[:, 0], self._vals[:, 1], self.used)
+            marked += m
+        return int(marked)
 
     def is_free(self, points: np.ndarray, *, min_count: int = 1) -> np.ndarray:
-        """(N,) bool: the point's sub-cell was crossed by a free ray and its voxel has >= ``min_count`` rays."""
+        """(N,) bool: the point's sub-cell is marked free and its voxel was marked by >= ``min_count`` views."""
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         if self.used == 0 or pts.shape[0] == 0:
             return np.zeros(pts.shape[0], dtype=bool)

@@ -66,14 +66,15 @@ def test_free_logodds_clamped_at_min():
 
 
 def test_free_cache_marks_before_hit_only():
-    cfg = CoreConfig(free_ray_stride=1)
+    cfg = CoreConfig()
     cache = FreeSpaceCache(cfg.free_voxel)
     K = intrinsics(W, H)
     ev = LocalEvidence(
         depth=np.full((H, W), 2.0, np.float32), sem_prob=np.full((H, W, 11), 1 / 11, np.float32),
         confidence=np.ones((H, W), np.float32), valid=np.ones((H, W), bool), K=K, T_world_cam=np.eye(4),
     )  # fmt: skip
-    assert cache.integrate(ev, cfg) == W * H
+    # Every voxel of the frustum in front of the wall is marked.
+    assert cache.integrate(ev, cfg) == len(cache) > 0
     z = np.linspace(0.2, 3.0, 57)
     free = cache.is_free(np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1))
     assert free[z < 1.8].all()
