@@ -56,15 +56,20 @@ class CoreConfig(ConfigSection):
     hash_cell: float = param(0.1, "Cell size (m) of the spatial hash of memory Gaussians", min=0.01, max=10.0)
     # --- free space (B.2, visibility)
     free_margin: float = param(
-        3.0, "A Gaussian is in front of the hit when its depth < D - free_margin*(sigma_ray + sigma_meas)", min=0.0
+        3.0,
+        "A Gaussian is in front of the hit when its depth < D - free_margin*(sigma_ray + sigma_meas); a free-cache "
+        "sub-cell is free when its centre's depth < D - free_margin*sigma_meas",
+        min=0.0,
     )
     free_min_beta: float = param(0.05, "Overlap beta below this gives no free-space update", min=0.0, max=1.0)
     free_window: int = param(3, "Max half-width (px) of the min-depth window a Gaussian's footprint covers", min=0)
     free_voxel: float = param(
         0.1, "Voxel size (m) of the sparse free-space cache (each voxel holds 4x4x4 sub-cells)", min=0.01, max=2.0
     )
-    free_ray_stride: int = param(4, "Every n-th pixel (u and v) casts a free-space ray into the cache", min=1, max=64)
-    free_min_count: int = param(1, "A query is FREE only where the cache voxel has this many rays", min=1)
+    free_ray_stride: int = param(
+        4, "Not read: the free cache is carved by projecting its cells (core.free_carve), not by rays", min=1, max=64
+    )
+    free_min_count: int = param(1, "A query is FREE only where this many views marked the cache voxel", min=1)
     # --- maintenance (B.3)
     maintenance_period: int = param(5, "Run merge / prune every n integrated observations; 0 = never", min=0)
     maintenance_budget: int = param(20000, "Gaussians visited per maintenance call (bounds its time)", min=1)
