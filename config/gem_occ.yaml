@@ -30,7 +30,6 @@ gem_occ:
       free_min_beta: 0.05
       free_window: 3
       free_voxel: 0.1
-      free_ray_stride: 4
       free_min_count: 1
       maintenance_period: 5
       maintenance_budget: 20000

@@ -91,7 +91,14 @@ def _check_value(key: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any
 
 
 class ConfigSection:
-    """Base of the config dataclasses: validation from nested dicts, flattening to ROS parameters."""
+    """Base of the config dataclasses: validation from nested dicts, flattening to ROS parameters.
+
+    A section lists in ``RETIRED`` the keys it no longer has, each with the reason: a parameters file that sets
+    one is refused with that reason, and a stored configuration (a map file written before) that has one loads
+    without it.
+    """
+
+    RETIRED: ClassVar[dict[str, str]] = {}
 
     if TYPE_CHECKING:
         # Every section is a dataclass: this tells the type checker so, as ``dataclasses.fields`` requires.
@@ -102,9 +109,20 @@ class ConfigSection:
         return typing.get_type_hints(cls)
 
     @classmethod
-    def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "") -> T:
-        """Build from a (nested) dict; unknown keys and bad values raise ConfigError naming the dotted key."""
+    def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "", stored: bool = False) -> T:
+        """Build from a (nested) dict; unknown keys and bad values raise ConfigError naming the dotted key.
+
+        Args:
+            data: The values, nested by section.
+            prefix: Dotted name of this section (for messages).
+            stored: The values come from a file this package wrote (a map): retired keys are dropped instead of
+                refused.
+        """
         data = dict(data or {})
+        for name in sorted(set(data) & set(cls.RETIRED)):
+            if not stored:
+                raise ConfigError(f"{prefix}{name}: this parameter was removed ({cls.RETIRED[name]}); delete it")
+            del data[name]
         hints = cls._hints()
         kwargs: dict[str, Any] = {}
         for f in dataclasses.fields(cls):
@@ -114,7 +132,7 @@ class ConfigSection:
                 sub = data.pop(f.name, None)
                 if sub is not None and not isinstance(sub, Mapping):
                     raise ConfigError(f"{key}: expected a section (mapping), got {sub!r}")
-                kwargs[f.name] = typ.from_dict(sub, prefix=f"{key}.")
+                kwargs[f.name] = typ.from_dict(sub, prefix=f"{key}.", stored=stored)
             elif f.name in data:
                 kwargs[f.name] = _check_value(key, data.pop(f.name), typ, f.metadata)
         if data:

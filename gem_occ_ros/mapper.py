@@ -201,7 +201,7 @@ def read_map(path: str | Path) -> tuple[MapperConfig, dict[str, Any], dict[str, 
     try:
         if not isinstance(head.get("config"), dict):
             raise TypeError(f"'config' is {type(head.get('config')).__name__}, not an object")
-        cfg = MapperConfig.from_dict(head["config"])
+        cfg = MapperConfig.from_dict(head["config"], stored=True)
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"{path}: stored configuration is invalid: {exc}") from exc
     return cfg, head, arrays

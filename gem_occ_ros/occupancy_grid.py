@@ -14,14 +14,14 @@ with the column as the coarse cell:
 - ``0`` (:data:`GRID_FREE`) if no band cell is OCCUPIED and at least half of them are FREE;
 - ``-1`` (:data:`GRID_UNKNOWN`) otherwise.
 
-Why half and not every cell: the mapper records free space along sparse rays (every
-``mapper.free_ray_stride``-th pixel, marking the sub-cells of its free-space cache they cross), so a column
-in plain view still has cells no ray crossed, and near the floor most of them: a rule asking for every band
-cell reads a well-seen room all unknown. Half the band crossed by free rays means the column was observed
-over most of its height; a column seen through a few rays only (the edge of the view, the floor right under
-the camera) stays unknown, for the planner's ``allow_unknown`` to decide. Where it matters the rule is
-cautious: one OCCUPIED cell outweighs any number of free ones. What it cannot see is an obstacle that no ray
-ever reached, filling less than half of a column otherwise seen free. Choose a band the cameras observe: band
+Why half and not every cell: the free-space cache holds what the cameras saw in front of each measured
+surface, less a margin of a few sigma of the depth noise before each hit, so the band cells just above the
+floor and just in front of walls stay unknown in plain view, and a rule asking for every band cell reads a
+well-seen room partly unknown. Half the band seen free means the column was observed over most of its
+height; a column seen at its edge only (the border of the view, the floor right under the camera) stays
+unknown, for the planner's ``allow_unknown`` to decide. Where it matters the rule is cautious: one OCCUPIED
+cell outweighs any number of free ones. What it cannot see is an obstacle that no camera ever saw, filling
+less than half of a column otherwise seen free. Choose a band the cameras observe: band
 cells above or below every camera's field of view count against free.
 """
 

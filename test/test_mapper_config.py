@@ -63,3 +63,11 @@ def test_missing_or_malformed_file(tmp_path):
     bad.write_text("other_node:\n  ros__parameters: {}\n")
     with pytest.raises(ConfigError, match="gem_occ"):
         MapperConfig.from_yaml(bad)
+
+
+def test_a_retired_parameter_is_refused_with_its_reason_but_a_stored_map_config_loads():
+    data = {"mapper": {"free_ray_stride": 4, "max_range": 4.0}}
+    with pytest.raises(ConfigError, match=r"mapper.free_ray_stride: this parameter was removed \(free space is carved"):
+        MapperConfig.from_dict(data)
+    cfg = MapperConfig.from_dict(data, stored=True)  # a map file written while the parameter existed
+    assert cfg.mapper.max_range == 4.0

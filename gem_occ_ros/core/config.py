@@ -8,6 +8,7 @@ those of OctoMap (hit 0.7, miss 0.4, clamps 0.12 / 0.97) so the two are comparab
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from gem_occ_ros.config_section import ConfigSection, param
 from gem_occ_ros.errors import ConfigError
@@ -18,6 +19,11 @@ __all__ = ["CoreConfig"]
 @dataclass
 class CoreConfig(ConfigSection):
     """GEM-Occ memory core parameters (paper Appendix B)."""
+
+    RETIRED: ClassVar[dict[str, str]] = {
+        "free_ray_stride": "free space is carved by projecting the view's cells into the depth image, not by rays "
+        "from sampled pixels: docs/free-space.md",
+    }
 
     # --- evidence (B.1)
     max_range: float = param(5.0, "Depth beyond this (m) is invalid", min=0.1, max=100.0)
@@ -65,9 +71,6 @@ class CoreConfig(ConfigSection):
     free_window: int = param(3, "Max half-width (px) of the min-depth window a Gaussian's footprint covers", min=0)
     free_voxel: float = param(
         0.1, "Voxel size (m) of the sparse free-space cache (each voxel holds 4x4x4 sub-cells)", min=0.01, max=2.0
-    )
-    free_ray_stride: int = param(
-        4, "Not read: the free cache is carved by projecting its cells (core.free_carve), not by rays", min=1, max=64
     )
     free_min_count: int = param(1, "A query is FREE only where this many views marked the cache voxel", min=1)
     # --- maintenance (B.3)
