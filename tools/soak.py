@@ -422,6 +422,7 @@ def soak(
             "query_ms_p50": float(np.median([s["query_ms"] for s in samples])),
             "storm_max_ms": max((s["max_ms"] for s in storms), default=0.0),
             "storm_failures": sum(s["failures"] for s in storms),
+            "storm_busy": sum(s["busy"] for s in storms),
             "integrate_ms_max": max(s["integrate_ms_max"] for s in samples),
         }
         return {"summary": summary, "accounting": acc, "samples": samples, "storms": storms}
