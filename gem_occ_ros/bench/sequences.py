@@ -21,9 +21,9 @@ from gem_occ_ros.data.metrics import json_safe
 from gem_occ_ros.data.noise import NoiseConfig
 from gem_occ_ros.data.scene import Scene
 from gem_occ_ros.data.targets import DepthView
-from gem_occ_ros.errors import InputError
+from gem_occ_ros.errors import GemOccError, InputError
 from gem_occ_ros.eval.baselines import make_method
-from gem_occ_ros.eval.ground_truth import eval_scene
+from gem_occ_ros.eval.ground_truth import EvalScene, eval_scene
 from gem_occ_ros.eval.metrics import query_grid, score_grid
 from gem_occ_ros.eval.online import OnlineEvaluator
 from gem_occ_ros.eval.peers import PeerUnavailableError, make_peer
@@ -121,6 +121,36 @@ def make_mapper(key: str) -> FrameMapper:
     return make_method(key)
 
 
+def _run_method(
+    m: FrameMapper, views: list[list[Observation]], clean: list[list[DepthView]], escene: EvalScene, checkpoints: int
+) -> dict[str, Any]:
+    """Integrate the sequence into ``m`` and score it (online checkpoints, then the final map)."""
+    grid = escene.grid
+    src = PointSource(m)
+    ev = OnlineEvaluator(escene, len(views), checkpoints=checkpoints)
+    mb: list[dict[str, float]] = []
+    for i, (v, c) in enumerate(zip(views, clean)):
+        m.integrate(v)
+        ev.observe(i, c)
+        if ev.due(i):
+            ev.checkpoint(src, i)
+            mb.append({"frame": i + 1, "mb": m.memory_bytes() / 1e6})
+    online = ev.finish()
+    target = ev.target()
+    st, lab = query_grid(src, grid)
+    res: dict[str, Any] = score_grid(st, lab, target.labels()).to_dict()
+    ms = np.asarray(getattr(m, "insert_ms", []), dtype=np.float64)
+    res.update(online.to_dict())
+    res.update(
+        name=m.name,
+        ms_per_frame=float(np.median(ms[len(ms) // 5 :])) if len(ms) else float("nan"),
+        ms_curve=[float(x) for x in ms],
+        memory_mb=m.memory_bytes() / 1e6,
+        memory_curve=mb,
+    )
+    return res
+
+
 def run_sequence(
     spec: SequenceSpec, methods: list[str], *, checkpoints: int = 4, resolution: float = 0.05
 ) -> dict[str, Any]:
@@ -137,6 +167,7 @@ def run_sequence(
         "grid_m3": float(np.prod(grid.extent)),
         "methods": {},
         "skipped": {},
+        "failed": {},
     }
     for key in methods:
         try:
@@ -144,28 +175,10 @@ def run_sequence(
         except PeerUnavailableError as exc:
             out["skipped"][key] = str(exc)
             continue
-        src = PointSource(m)
-        ev = OnlineEvaluator(escene, len(views), checkpoints=checkpoints)
-        mb: list[dict[str, float]] = []
-        for i, (v, c) in enumerate(zip(views, clean)):
-            m.integrate(v)
-            ev.observe(i, c)
-            if ev.due(i):
-                ev.checkpoint(src, i)
-                mb.append({"frame": i + 1, "mb": m.memory_bytes() / 1e6})
-        online = ev.finish()
-        target = ev.target()
-        st, lab = query_grid(src, grid)
-        res: dict[str, Any] = score_grid(st, lab, target.labels()).to_dict()
-        ms = np.asarray(getattr(m, "insert_ms", []), dtype=np.float64)
-        res.update(online.to_dict())
-        res.update(
-            name=m.name,
-            ms_per_frame=float(np.median(ms[len(ms) // 5 :])) if len(ms) else float("nan"),
-            ms_curve=[float(x) for x in ms],
-            memory_mb=m.memory_bytes() / 1e6,
-            memory_curve=mb,
-        )
-        out["methods"][key] = res
+        try:
+            out["methods"][key] = _run_method(m, views, clean, escene, checkpoints)
+        except GemOccError as exc:
+            # One mapper refusing the frames must not cost the other mappers' results: report it, go on.
+            out["failed"][key] = f"{type(exc).__name__}: {exc}"
     out["seconds"] = time.perf_counter() - t0
     return dict(json_safe(out))

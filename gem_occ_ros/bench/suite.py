@@ -129,6 +129,8 @@ def suite_markdown(res: dict[str, Any]) -> str:
         parts.append(f"### {r['key']} ({r['seconds']:.0f} s)\n\n" + markdown_table(header, rows))
         for k, why in r["skipped"].items():
             parts.append(f"- skipped {k}: {why}")
+        for k, why in r.get("failed", {}).items():
+            parts.append(f"- failed {k}: {why}")
     real = [res["seven_scenes"]] if res.get("seven_scenes") else []
     parts += [real_markdown(rs) for rs in real + list(res.get("few_frames", []))]
     return "\n\n".join(parts) + "\n"
