@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gem_occ_ros.data.box_room import Box, Scene, intrinsics, look_at
-from gem_occ_ros.labels import FURNITURE, NUM_CLASSES, TABLE
+from gem_occ_ros.labels import FURNITURE, TABLE
+from gem_occ_ros.predictor.base import labels_to_evidence
 from gem_occ_ros.types import LocalEvidence
 
 __all__ = ["Frame", "default_room", "evidence_from_frame", "room_sequence", "surface_voxels"]
@@ -64,16 +65,17 @@ def room_sequence(
 def evidence_from_frame(
     frame: Frame, *, label_confidence: float = 0.9, confidence: float = 1.0, depth: np.ndarray | None = None
 ) -> LocalEvidence:
-    """LocalEvidence of a frame: exact depth (or ``depth``), labels as distributions with ``label_confidence``."""
+    """LocalEvidence of a frame: exact depth (or ``depth``), labels as distributions with ``label_confidence``
+    (the oracle predictor's: pixels without a class 1..11 have no label), every pixel at ``confidence``."""
     d = frame.depth if depth is None else depth
     h, w = d.shape
-    other = (1.0 - label_confidence) / (NUM_CLASSES - 1)
-    prob = np.full((h, w, NUM_CLASSES), other, dtype=np.float32)
-    lab = frame.labels.astype(np.intp)
-    ok = (lab >= 1) & (lab <= NUM_CLASSES)
-    rows, cols = np.nonzero(ok)
-    prob[rows, cols, lab[rows, cols] - 1] = label_confidence
-    prob[~ok] = 1.0 / NUM_CLASSES
+    prob, _ = labels_to_evidence(
+        frame.labels,
+        (h, w),
+        label_confidence=label_confidence,
+        labelled_confidence=confidence,
+        unlabelled_confidence=confidence,
+    )
     return LocalEvidence(
         depth=d.astype(np.float32),
         sem_prob=prob,

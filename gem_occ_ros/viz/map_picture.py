@@ -8,19 +8,24 @@ from pathlib import Path
 import numpy as np
 
 from gem_occ_ros.errors import DataError
-from gem_occ_ros.labels import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES, STATE_FREE, STATE_OCCUPIED
+from gem_occ_ros.labels import CLASS_COLORS, CLASS_NAMES, IGNORE, NUM_CLASSES, STATE_FREE, STATE_OCCUPIED
 from gem_occ_ros.types import MapSource
 
-__all__ = ["MapGrid", "map_grid", "render_map_picture"]
+__all__ = ["NO_LABEL", "MapGrid", "map_grid", "render_map_picture"]
 
 _MAX_CELLS = 6_000_000
 _FREE_RGB = (235, 235, 235)
 _UNKNOWN_RGB = (90, 90, 90)
+NO_LABEL = NUM_CLASSES + 1
+"""MapGrid id of an OCCUPIED cell without a label (no labelled evidence reached it: a map built without a
+semantic image); the picture draws it in its own grey."""
+_NO_LABEL_RGB = (160, 150, 140)
 
 
 @dataclass
 class MapGrid:
-    """The map sampled on a grid: labels (0 free, 1..11 occupied class, 255 unknown), origin, voxel size."""
+    """The map sampled on a grid: labels (0 free, 1..11 occupied class, :data:`NO_LABEL` occupied without a label,
+    255 unknown), origin, voxel size."""
 
     labels: np.ndarray
     origin: np.ndarray
@@ -56,11 +61,12 @@ def map_grid(
     labels[state == STATE_FREE] = 0
     occ = state == STATE_OCCUPIED
     labels[occ] = res.label.reshape(shape)[occ]
+    labels[occ & (res.label.reshape(shape) == IGNORE)] = NO_LABEL
     return MapGrid(labels, lo, voxel)
 
 
 def _top_down(labels: np.ndarray) -> np.ndarray:
-    occ = (labels >= 2) & (labels <= NUM_CLASSES)  # ceilings hide the room: skip class 1
+    occ = (labels >= 2) & (labels <= NO_LABEL)  # ceilings hide the room: skip class 1
     has = occ.any(axis=2)
     top = labels.shape[2] - 1 - np.argmax(occ[:, :, ::-1], axis=2)
     out = np.where(has, np.take_along_axis(labels, top[..., None], axis=2)[..., 0], 0).astype(np.uint8)
@@ -73,6 +79,7 @@ def _rgb(labels2d: np.ndarray) -> np.ndarray:
     colors = np.zeros((256, 3), np.uint8)
     colors[: NUM_CLASSES + 1] = CLASS_COLORS[: NUM_CLASSES + 1]
     colors[0] = _FREE_RGB
+    colors[NO_LABEL] = _NO_LABEL_RGB
     colors[255] = _UNKNOWN_RGB
     return colors[labels2d]
 
@@ -124,6 +131,8 @@ def render_map_picture(
         ax.set_aspect("equal")
     present = sorted({int(v) for v in np.unique(g.labels) if 1 <= v <= NUM_CLASSES})
     handles = [Patch(color=_unit_rgb(CLASS_COLORS[c]), label=CLASS_NAMES[c - 1]) for c in present]
+    if (g.labels == NO_LABEL).any():
+        handles.append(Patch(color=_unit_rgb(_NO_LABEL_RGB), label="occupied, no label"))
     handles += [
         Patch(color=_unit_rgb(_FREE_RGB), label="free"),
         Patch(color=_unit_rgb(_UNKNOWN_RGB), label="unknown"),

@@ -39,8 +39,8 @@ from gem_occ_ros.types import Observation
 
 SEVEN = "tsdf-fusion-python_7scenes/data"
 FIRST = 60  # frames 0..59 of the sequence (7-Scenes at 30 Hz: 2 s)
-# Without a segmenter's labels the oracle predictor gives every pixel a uniform class distribution, which the
-# entropy pruning removes; the RGB-D network predicts the semantics a real robot's map keeps.
+# The RGB-D network predicts the semantics a real robot's map keeps (without a segmenter's labels the oracle
+# predictor maps the same geometry with no class).
 PARAMS = {"mapper": {"pixel_stride": 2}, "predictor": {"mode": "rgbd"}}
 # Floors under the figures measured here: both maps put 5410 of 6000 held-out rays (0.90) within 5 cm of the
 # measured depth, median error 2.7 cm, from 5419 Gaussians each; their answers at 200k random points were identical.

@@ -66,6 +66,22 @@ def test_view_draws_the_map_classes_where_the_map_has_them(tmp_path, capsys):
         assert _colour_mask(legend, label).sum() > 20, CLASS_NAMES[label - 1]
 
 
+def test_a_map_built_without_labels_is_drawn_occupied_not_unknown(tmp_path):
+    """Frames without a semantic image map geometry with no class: drawn in the no-label grey, with its legend."""
+    from gem_occ_ros.viz.map_picture import _NO_LABEL_RGB, NO_LABEL, render_map_picture
+
+    m = Mapper(MapperConfig())
+    for o in make_frames(4, h=48, w=64):
+        o.semantic = None
+        m.integrate(o)
+    g = map_grid(m, voxel=0.1)
+    assert (g.labels == NO_LABEL).sum() > 100
+    assert not ((g.labels >= 1) & (g.labels <= 11)).any()
+    rgb = np.asarray(Image.open(render_map_picture(m, tmp_path / "map.png", grid=g)).convert("RGB"))
+    panel = rgb[:, : int(0.45 * rgb.shape[1])]
+    assert (panel == np.array(_NO_LABEL_RGB, np.uint8)).all(axis=-1).sum() > 2000
+
+
 def test_view_bad_map_is_one_line_error(tmp_path, capsys):
     (tmp_path / "bad.gemocc").write_bytes(b"nonsense")
     assert cli(["view", str(tmp_path / "bad.gemocc"), "--out", str(tmp_path / "x.png")]) == 2
