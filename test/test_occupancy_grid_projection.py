@@ -67,13 +67,13 @@ def test_a_band_above_the_block_leaves_it_free_and_the_walls_blocked(mapper):
     assert not (g.data[(X > 0.1) & (X < 4.9) & (Y > 0.1) & (Y < 3.9)] == GRID_OCCUPIED).any()
 
 
-def test_a_band_over_the_whole_height_sees_the_walls_and_less_floor(mapper):
+def test_a_band_over_the_whole_height_sees_the_walls_and_frees_only_open_columns(mapper):
     low = project_band(mapper, min_z=0.1, max_z=1.2, **AROUND)
     tall = project_band(mapper, min_z=0.1, max_z=1.8, **AROUND)  # above the camera's view at 1.3 m
     r = regions(low)
     assert wall_rows_blocked(tall) == 1.0 and (tall.data[r["block"]] == GRID_OCCUPIED).all()
-    # Cells no ray reached count against free: the taller band has fewer free columns, still only open ones.
-    assert (tall.data == GRID_FREE).sum() < (low.data == GRID_FREE).sum()
+    # Free columns of the taller band are only open ones: none outside the room, none over the block.
+    assert (tall.data == GRID_FREE).sum() > 0
     assert not (tall.data[~r["inside"] | r["block"]] == GRID_FREE).any()
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.gaussian_math import Sym6, quad6
+from gem_occ_ros.core.gaussian_math import Sym6, inv6, quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.core.store_views import SplatRows
@@ -36,15 +36,19 @@ from gem_occ_ros.types import QueryResult
 
 __all__ = [
     "MAX_BOX_CELLS",
+    "BoxSums",
     "FreeFn",
     "SplatFn",
     "accumulate_box_sums",
     "accumulate_point_sums",
     "box_centres",
     "box_sums",
+    "cell_reach",
+    "cell_variance",
     "centre_reach",
     "check_points",
     "finish_box_sums",
+    "finish_cells",
     "finish_sums",
     "point_sums",
     "query_box",
@@ -88,6 +92,12 @@ def _accumulate_kernel(
                             for c in range(n_c):
                                 sem[i, c] += k * prob[g, c]
                         g = nxt[g]
+
+
+def cell_reach(cfg: CoreConfig, res: float) -> float:
+    """How much farther (m) a Gaussian's cutoff box reaches in a box query of resolution ``res`` (its
+    covariance widened by ``cell_variance``): sqrt(a + b) <= sqrt(a) + sqrt(b)."""
+    return float(cfg.query_cutoff) * math.sqrt(cell_variance(res))
 
 
 def centre_reach(cfg: CoreConfig) -> float:
@@ -161,14 +171,16 @@ def query_points(store: GaussianStore, free: FreeSpaceCache | None, points: np.n
 def splat_gaussian(
     # Centre in float64 (flat stores) or float32 (the hierarchy's compact submaps).
     mx: float | np.float32, my: float | np.float32, mz: float | np.float32, ex: float, ey: float, ez: float, p: Sym6,
-    pi_g: float, prob: np.ndarray, bmin: np.ndarray, res: float, i_lo: int, i_hi: int, ny: int, nz: int, cutoff2: float,
-    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+    pw: Sym6, pi_g: float, prob: np.ndarray, bmin: np.ndarray, res: float, i_lo: int, i_hi: int, ny: int, nz: int,
+    cutoff2: float, logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray,
 ) -> None:  # fmt: skip
     """Add one Gaussian to the box sums of the cells of x-slab [i_lo, i_hi) inside its cutoff box.
 
     The one copy of the per-cell arithmetic of dense queries, inlined into every splat kernel (float stores
-    here, the hierarchy's compact submaps): ``(ex, ey, ez)`` its cutoff half-extents, ``p`` its precision
-    (upper triangle), ``prob`` its class distribution.
+    here, the hierarchy's compact submaps): ``(ex, ey, ez)`` the cutoff half-extents of its cell-widened
+    covariance (``cell_variance``), ``pw`` that covariance's precision and ``p`` its own (upper triangles),
+    ``prob`` its class distribution. The cell sums (``logp``, ``wsum``, ``sem``) take kappa of the widened
+    covariance at the cell centre, ``logp_c`` kappa of its own (the cell centre as a point).
     """
     # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
     a0 = max(int(np.ceil((mx - ex - bmin[0]) / res - 0.5)), i_lo)
@@ -188,23 +200,28 @@ def splat_gaussian(
             dy = bmin[1] + (j + 0.5) * res - my
             for k in range(c0, c1 + 1):
                 dz = bmin[2] + (k + 0.5) * res - mz
-                m = quad6(p, dx, dy, dz)
-                if m < cutoff2:
-                    kap = pi_g * math.exp(-0.5 * m)
+                mw = quad6(pw, dx, dy, dz)
+                if mw < cutoff2:
+                    kap = pi_g * math.exp(-0.5 * mw)
                     idx = (i * ny + j) * nz + k
                     logp[idx] += math.log1p(-kap)
                     wsum[idx] += kap
                     for c in range(n_c):
                         sem[idx, c] += kap * prob[c]
+                    # The widened precision is the smaller: m >= mw, so this is inside the widened cutoff.
+                    m = quad6(p, dx, dy, dz)
+                    if m < cutoff2:
+                        logp_c[idx] += math.log1p(-pi_g * math.exp(-0.5 * m))
 
 
 @nb.njit(cache=True, parallel=True)
 def _splat_store(
     mu: np.ndarray, cov: np.ndarray, prec: np.ndarray, pi: np.ndarray, prob: np.ndarray, idx: np.ndarray,
     bmin: np.ndarray, res: float, i_first: int, i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int,
-    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray,
+    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray,
 ) -> None:  # fmt: skip
     cutoff2 = cutoff * cutoff
+    w = cell_variance(res)
     slab = (i_last - i_first + n_slabs - 1) // n_slabs
     for t in nb.prange(n_slabs):
         i_lo = i_first + t * slab
@@ -215,16 +232,26 @@ def _splat_store(
         x_hi = bmin[0] + (i_hi + 0.5) * res
         for j in range(idx.shape[0]):
             g = idx[j]
-            ex = cutoff * math.sqrt(max(cov[g, 0], 0.0))
+            c0 = max(cov[g, 0], 0.0) + w
+            ex = cutoff * math.sqrt(c0)
             # Cheap reject on x before the other extents (most Gaussians lie in other slabs).
             if mu[g, 0] + ex < x_lo or mu[g, 0] - ex > x_hi:
                 continue
-            ey = cutoff * math.sqrt(max(cov[g, 3], 0.0))
-            ez = cutoff * math.sqrt(max(cov[g, 5], 0.0))
+            c3 = max(cov[g, 3], 0.0) + w
+            c5 = max(cov[g, 5], 0.0) + w
+            pw = inv6(np.float64(c0), np.float64(cov[g, 1]), np.float64(cov[g, 2]), np.float64(c3),
+                      np.float64(cov[g, 4]), np.float64(c5))  # fmt: skip
             splat_gaussian(
-                mu[g, 0], mu[g, 1], mu[g, 2], ex, ey, ez, prec[g], pi[j], prob[g], bmin, res,
-                i_lo, i_hi, ny, nz, cutoff2, logp, wsum, sem,
+                mu[g, 0], mu[g, 1], mu[g, 2], ex, cutoff * math.sqrt(c3), cutoff * math.sqrt(c5), prec[g], pw, pi[j],
+                prob[g], bmin, res, i_lo, i_hi, ny, nz, cutoff2, logp, wsum, sem, logp_c,
             )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def cell_variance(res: float) -> float:
+    """Variance (m^2, per axis) of a point uniform in a cubic cell of side ``res``: added to a Gaussian's
+    covariance, its kappa at the cell centre is the cell's (a surface anywhere in the cell reaches it)."""
+    return res * res / 12.0
 
 
 def reach_cells(x_min: float, x_max: float, bmin_x: float, resolution: float, nx: int) -> tuple[int, int]:
@@ -234,10 +261,15 @@ def reach_cells(x_min: float, x_max: float, bmin_x: float, resolution: float, nx
     return first, last
 
 
-def box_sums(shape: tuple[int, int, int], n_classes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Zeroed dense accumulators (log prod (1 - pi kappa), sum pi kappa, sum pi kappa p) of a box grid."""
+BoxSums = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""Dense accumulators of a box grid: log prod (1 - pi kappa), sum pi kappa, sum pi kappa p over the cell
+(cell-widened covariances), and log prod (1 - pi kappa) at the cell centre."""
+
+
+def box_sums(shape: tuple[int, int, int], n_classes: int) -> BoxSums:
+    """Zeroed :data:`BoxSums` of a box grid."""
     n = int(np.prod(shape))
-    return np.zeros(n), np.zeros(n, dtype=np.float32), np.zeros((n, n_classes), dtype=np.float32)
+    return np.zeros(n), np.zeros(n, dtype=np.float32), np.zeros((n, n_classes), dtype=np.float32), np.zeros(n)
 
 
 def splat_slabs(nx: int) -> int:
@@ -251,7 +283,7 @@ def accumulate_box_sums(
     shape: tuple[int, int, int],
     resolution: float,
     cfg: CoreConfig,
-    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+    sums: BoxSums,
     *,
     idx: np.ndarray | None = None,
 ) -> None:
@@ -268,7 +300,7 @@ def accumulate_box_sums(
     bmin = np.asarray(bbox_min, np.float64).reshape(3)
     # The slabs cover only the x cells these Gaussians reach, so every thread gets a share of the work.
     x = store.mu[rows, 0]
-    reach = float(cfg.query_cutoff) * float(np.sqrt(max(store.cov[rows, 0].max(), 0.0)))
+    reach = float(cfg.query_cutoff) * float(np.sqrt(max(store.cov[rows, 0].max(), 0.0) + cell_variance(resolution)))
     first, last = reach_cells(float(x.min()) - reach, float(x.max()) + reach, bmin[0], float(resolution), nx)
     if first >= last:
         return
@@ -278,14 +310,57 @@ def accumulate_box_sums(
     )  # fmt: skip
 
 
-def finish_box_sums(
-    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p_occ float32, label uint8 (argmax + 1 where any Gaussian contributed, IGNORE where none of them had a
-    label), label_prob float32) of every cell of the box sums."""
+def finish_box_sums(sums: BoxSums) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_occ float32 over the cell, label uint8 (argmax + 1 where any Gaussian contributed, IGNORE where none
+    of them had a label), label_prob float32) of every cell of the box sums."""
     # With tau_occ below every probability each cell keeps its label; the states are not used.
-    _, label, p_occ, lprob = finish_sums(sums, np.zeros(len(sums[0]), bool), -1.0)
+    _, label, p_occ, lprob = finish_sums(sums[:3], np.zeros(len(sums[0]), bool), -1.0)
     return p_occ, label, lprob
+
+
+def finish_cells(
+    sums: BoxSums, n_free: np.ndarray, tau_occ: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rule that turns box sums into cell answers (state, label, p_occ, label_prob; see ``docs/queries.md``).
+
+    ``n_free``: how many of each cell's 8 octant centres the free space marks (uint8). A cell's p_occ is its
+    occupancy over the cell (cell-widened covariances) where none is free; where some part of the cell is
+    observed free it is the occupancy at its centre: a surface lying on the face such a cell shares with a
+    cell behind it belongs to that solid-side cell, as in the surface ground truth. OCCUPIED where p_occ >
+    ``tau_occ``, else FREE where at least half the octants are free, else UNKNOWN; labels from the cell sums
+    (as :func:`finish_sums`).
+    """
+    return _finish_cells_kernel(*sums, np.asarray(n_free, dtype=np.uint8), np.float32(tau_occ))
+
+
+@nb.njit(cache=True, parallel=True)
+def _finish_cells_kernel(
+    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray, n_free: np.ndarray, tau_occ: np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n = logp.shape[0]
+    n_c = sem.shape[1]
+    state = np.empty(n, dtype=np.uint8)
+    label = np.zeros(n, dtype=np.uint8)
+    p_occ = np.empty(n, dtype=np.float32)
+    lprob = np.zeros(n, dtype=np.float32)
+    for i in nb.prange(n):
+        p = np.float32(-math.expm1(logp_c[i] if n_free[i] > 0 else logp[i]))
+        p_occ[i] = p
+        if wsum[i] > 0.0:
+            best = 0
+            for c in range(1, n_c):
+                if sem[i, c] > sem[i, best]:
+                    best = c
+            lprob[i] = sem[i, best] / (wsum[i] + _EPS)
+            if p > tau_occ:
+                label[i] = best + 1 if sem[i, best] > 0.0 else IGNORE
+        if p > tau_occ:
+            state[i] = STATE_OCCUPIED
+        elif n_free[i] >= 4:
+            state[i] = STATE_FREE
+        else:
+            state[i] = STATE_UNKNOWN
+    return state, label, p_occ, lprob
 
 
 @nb.njit(cache=True, parallel=True)
@@ -362,11 +437,11 @@ def query_box(
     """
     shape = box_shape(bbox_min, bbox_max, resolution)
 
-    def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: tuple) -> None:
+    def splat(lo: np.ndarray, fshape: tuple[int, int, int], res: float, sums: BoxSums) -> None:
         # The kernel scans the Gaussians that can reach the grid instead of the whole store in every x-slab:
         # the same rows in the same order minus ones that add nothing.
         hi = lo + np.asarray(fshape) * res
-        reach = centre_reach(cfg)
+        reach = centre_reach(cfg) + cell_reach(cfg, res)
         rows = np.flatnonzero(in_box(store.mu, lo - reach, hi + reach))
         accumulate_box_sums(store, lo, fshape, res, cfg, sums, idx=rows)
 
@@ -380,10 +455,11 @@ def query_box(
     return shape, query_box_with(splat, free_cells, bbox_min, shape, float(resolution), cfg, n_classes=n_classes)
 
 
-SplatFn = Callable[[np.ndarray, tuple[int, int, int], float, tuple[np.ndarray, np.ndarray, np.ndarray]], None]
+SplatFn = Callable[[np.ndarray, tuple[int, int, int], float, BoxSums], None]
 """splat(bbox_min, shape, resolution, sums): add every Gaussian that reaches the grid into ``sums``."""
 FreeFn = Callable[[np.ndarray, tuple[int, int, int], float], np.ndarray]
-"""free_cells(bbox_min, shape, resolution) -> flat bool grid: cells whose centre is observed free."""
+"""free_cells(bbox_min, shape, resolution) -> flat bool grid: cells whose centre is observed free (a box
+query samples it at points inside each cell and reduces them)."""
 
 
 def query_box_with(
@@ -414,9 +490,44 @@ def query_box_with(
         return _query_box_supersampled(splat, free_cells, bmin, shape, float(resolution), sub, cfg, n_classes)
     sums = box_sums(shape, n_classes)
     splat(bmin, shape, float(resolution), sums)
-    free = free_cells(bmin, shape, float(resolution))
-    state, label, p_occ, lprob = finish_sums(sums, free, cfg.tau_occ)
+    n_free = _free_over_cells(free_cells, bmin, shape, float(resolution))
+    state, label, p_occ, lprob = finish_cells(sums, n_free, cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
+
+
+# Bound on the free-space sample points rasterized at once (2^3 per cell).
+_FREE_CHUNK_POINTS = 16_000_000
+
+
+def _free_over_cells(free_cells: FreeFn, bmin: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
+    """Flat uint8 grid: how many of each cell's 2^3 points (i + 1/4 or 3/4) res are free (0..8).
+
+    The points sit at the centres of the cell's octants, clear of the free cache's sub-cell faces that a
+    cell centre of an aligned grid lies on, so the answer says how much of the cell is free.
+    """
+    nx, ny, nz = shape
+    out = np.empty((nx, ny, nz), dtype=np.uint8)
+    step = max(1, _FREE_CHUNK_POINTS // (8 * ny * nz))
+    for i0 in range(0, nx, step):
+        i1 = min(nx, i0 + step)
+        lo = bmin + np.array([i0 * res, 0.0, 0.0])
+        fine = free_cells(lo, (2 * (i1 - i0), 2 * ny, 2 * nz), 0.5 * res)
+        _count_octants(fine, i1 - i0, ny, nz, out[i0:i1])
+    return out.ravel()
+
+
+@nb.njit(cache=True, parallel=True)
+def _count_octants(fine: np.ndarray, n0: int, n1: int, n2: int, out: np.ndarray) -> None:
+    f1, f2 = 2 * n1, 2 * n2
+    for i in nb.prange(n0):
+        for j in range(n1):
+            for k in range(n2):
+                n = 0
+                for a in range(2):
+                    for b in range(2):
+                        row = ((2 * i + a) * f1 + 2 * j + b) * f2 + 2 * k
+                        n += int(fine[row]) + int(fine[row + 1])
+                out[i, j, k] = n
 
 
 # Bound on the sub-cells evaluated at once by a supersampled box query (memory of the splat accumulators).

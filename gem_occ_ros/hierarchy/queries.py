@@ -12,11 +12,13 @@ import numpy as np
 
 from gem_occ_ros.core.arrays import column_minmax, in_box
 from gem_occ_ros.core.query import (
+    BoxSums,
     FreeFn,
     SplatFn,
     accumulate_box_sums,
     accumulate_point_sums,
     box_shape,
+    cell_reach,
     centre_reach,
     check_points,
     finish_sums,
@@ -148,13 +150,16 @@ def iter_box(
     m = s.hcfg.query_margin
     submaps = [sm for _, sm in sorted(s.submaps.items())]
     n_classes = FIELDS["prob"][0][0]
-    reach = max(m, centre_reach(s.cfg))  # of cache rows, selected by centre
+    # Gaussians reach farther in a box query (cell-widened covariances), at most by that of its sample cells.
+    widen = cell_reach(s.cfg, min(res, s.cfg.box_sample_resolution))
+    reach = max(m, centre_reach(s.cfg)) + widen  # of cache rows, selected by centre
     for a, b in tiles(bmin, shape, res, chunks(s)):
         c_lo = bmin + a * res
         c_hi = bmin + b * res
         cshape = (int(b[0] - a[0]), int(b[1] - a[1]), int(b[2] - a[2]))
         rows = _cache_rows(s, c_lo - reach, c_hi + reach)
-        subs = [sm.gaussians for sm in submaps if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=m)]
+        g_m = m + widen
+        subs = [sm.gaussians for sm in submaps if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=g_m)]
         frees = [sm.free for sm in submaps if sm.free is not None and sm.touches(c_lo, c_hi, margin=m)]
         with_active_free = bool(len(s.free)) and _meets(s.free_lo, s.free_hi, c_lo, c_hi)
         r = query_box_with(
@@ -167,9 +172,7 @@ def iter_box(
 def _splat(s: HierarchyState, rows: np.ndarray, subs: list[CompactGaussians]) -> SplatFn:
     """The Gaussians of one chunk, added into a box's sums: the cache's ``rows``, then each compact submap."""
 
-    def splat(
-        lo: np.ndarray, fshape: tuple[int, int, int], fres: float, sums: tuple[np.ndarray, np.ndarray, np.ndarray]
-    ) -> None:
+    def splat(lo: np.ndarray, fshape: tuple[int, int, int], fres: float, sums: BoxSums) -> None:
         if len(rows):
             accumulate_box_sums(s.cache, lo, fshape, fres, s.cfg, sums, idx=rows)
         for g in subs:

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.gaussian_math import inv6
-from gem_occ_ros.core.query import reach_cells, splat_gaussian, splat_slabs
+from gem_occ_ros.core.query import BoxSums, cell_variance, reach_cells, splat_gaussian, splat_slabs
 
 __all__ = ["HALF_TO_FLOAT32", "splat_compact"]
 
@@ -41,9 +41,10 @@ def _splat_compact(
     q: np.ndarray, cov_h: np.ndarray, lo_h: np.ndarray, prob8: np.ndarray, share8: np.ndarray, share_scale: np.float32,
     half: np.ndarray, anchor: np.ndarray, mu_step: float, cov_scale: np.float32, max_ext: np.ndarray, bmin: np.ndarray,
     res: float, i_first: int, i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int, logp: np.ndarray,
-    wsum: np.ndarray, sem: np.ndarray,
+    wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray,
 ) -> None:  # fmt: skip
     cutoff2 = cutoff * cutoff
+    w = cell_variance(res)
     n_c = prob8.shape[1]
     slab = (i_last - i_first + n_slabs - 1) // n_slabs
     qx = q[:, 0]
@@ -74,15 +75,19 @@ def _splat_compact(
             my = np.float32(np.float64(q[g, 1]) * mu_step + anchor[1])
             mz = np.float32(np.float64(q[g, 2]) * mu_step + anchor[2])
             c0 = half[cov_h[g, 0]] * cov_scale
+            c1 = np.float64(half[cov_h[g, 1]] * cov_scale)
+            c2 = np.float64(half[cov_h[g, 2]] * cov_scale)
             c3 = half[cov_h[g, 3]] * cov_scale
+            c4 = np.float64(half[cov_h[g, 4]] * cov_scale)
             c5 = half[cov_h[g, 5]] * cov_scale
-            ex = cutoff * math.sqrt(max(c0, 0.0))
-            ey = cutoff * math.sqrt(max(c3, 0.0))
-            ez = cutoff * math.sqrt(max(c5, 0.0))
-            p = inv6(
-                np.float64(c0), np.float64(half[cov_h[g, 1]] * cov_scale), np.float64(half[cov_h[g, 2]] * cov_scale),
-                np.float64(c3), np.float64(half[cov_h[g, 4]] * cov_scale), np.float64(c5),
-            )  # fmt: skip
+            w0 = max(c0, 0.0) + w
+            w3 = max(c3, 0.0) + w
+            w5 = max(c5, 0.0) + w
+            ex = cutoff * math.sqrt(w0)
+            ey = cutoff * math.sqrt(w3)
+            ez = cutoff * math.sqrt(w5)
+            p = inv6(np.float64(c0), c1, c2, np.float64(c3), c4, np.float64(c5))
+            pw = inv6(np.float64(w0), c1, c2, np.float64(w3), c4, np.float64(w5))
             pi_g = 1.0 / (1.0 + math.exp(-np.float64(half[lo_h[g]])))
             s = np.float32(0.0)
             for c in range(n_c):
@@ -90,8 +95,8 @@ def _splat_compact(
             sh = np.float32(share8[g]) / share_scale
             for c in range(n_c):
                 prob[c] = np.float32(prob8[g, c]) / s * sh if s > 0 else np.float32(0.0)
-            splat_gaussian(mx, my, mz, ex, ey, ez, p, pi_g, prob, bmin, res, i_lo, i_hi, ny, nz, cutoff2, logp, wsum,
-                           sem)  # fmt: skip
+            splat_gaussian(mx, my, mz, ex, ey, ez, p, pw, pi_g, prob, bmin, res, i_lo, i_hi, ny, nz, cutoff2, logp,
+                           wsum, sem, logp_c)  # fmt: skip
             g += 1
 
 
@@ -107,7 +112,7 @@ def splat_compact(
     shape: tuple[int, int, int],
     resolution: float,
     cutoff: float,
-    sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+    sums: BoxSums,
 ) -> None:
     """Add compact Gaussians (``CompactGaussians`` float16 encoding, centres sorted by x) into box sums.
 
@@ -131,7 +136,8 @@ def splat_compact(
     nx, ny, nz = shape
     bmin = np.asarray(bbox_min, np.float64).reshape(3)
     anchor = np.asarray(anchor, np.float64).reshape(3)
-    max_ext = cutoff * np.asarray(max_sigma, np.float64).reshape(3)
+    # Cutoff half-extents of the cell-widened covariances (see core.query.splat_gaussian).
+    max_ext = cutoff * np.sqrt(np.asarray(max_sigma, np.float64).reshape(3) ** 2 + cell_variance(float(resolution)))
     max_ex = float(max_ext[0])
     # Centres are sorted by x: the first and last bound the x cells these Gaussians reach, and the slabs
     # split only those (a submap meeting a corner of the box still keeps every thread busy).

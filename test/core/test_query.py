@@ -9,7 +9,7 @@ import pytest
 
 from gem_occ_ros.bench.room import surface_voxels
 from gem_occ_ros.core.config import CoreConfig
-from gem_occ_ros.core.query import box_centres, query_box, query_points
+from gem_occ_ros.core.query import box_centres, cell_variance, query_box, query_points
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.errors import InputError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
@@ -52,7 +52,17 @@ def test_threshold_and_label_only_where_occupied():
     assert r.state[0] == STATE_UNKNOWN and r.label[0] == 0 and r.label_prob[0] > 0.9
 
 
-def test_box_layout_matches_point_queries():
+def _widened(s: GaussianStore, res: float) -> GaussianStore:
+    """The same Gaussians with the variance of a uniform cell of side ``res`` added on every axis."""
+    out = GaussianStore(s.cell_size)
+    cov = s.cov.astype(np.float64).copy()
+    cov[:, [0, 3, 5]] += cell_variance(res)
+    out.append(mu=s.mu.copy(), cov=cov, logodds=s.logodds.copy(), prob=s.prob.copy())
+    return out
+
+
+def test_box_cells_answer_as_point_queries_of_cell_widened_gaussians():
+    # Without free space a box cell is the point query at its centre of the Gaussians widened by res^2 / 12.
     cfg = CoreConfig()
     s = _two(cfg)
     bmin, bmax, res = np.array([-0.1, -0.05, -0.075]), np.array([0.1, 0.05, 0.05]), 0.025
@@ -61,7 +71,8 @@ def test_box_layout_matches_point_queries():
     centres = box_centres(bmin, shape, res)
     i, j, k = 3, 1, 2
     np.testing.assert_allclose(centres[(i * shape[1] + j) * shape[2] + k], bmin + (np.array([i, j, k]) + 0.5) * res)
-    rp = query_points(s, None, centres, cfg)
+    rp = query_points(_widened(s, res), None, centres, cfg)
+    assert (r.p_occ >= query_points(s, None, centres, cfg).p_occ - 1e-6).all()  # a cell holds its centre
     np.testing.assert_allclose(r.p_occ, rp.p_occ, rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(r.state, rp.state)
     np.testing.assert_array_equal(r.label, rp.label)
@@ -74,7 +85,7 @@ def test_a_box_next_to_a_gaussian_sees_its_tail_as_point_queries_do():
     s = _two(cfg)
     bmin, bmax, res = np.array([0.03, -0.05, -0.05]), np.array([0.2, 0.05, 0.05]), 0.01
     shape, r = query_box(s, None, bmin, bmax, res, cfg)
-    rp = query_points(s, None, box_centres(bmin, shape, res), cfg)
+    rp = query_points(_widened(s, res), None, box_centres(bmin, shape, res), cfg)
     assert r.p_occ.max() > 0.3  # the tails are in the box
     np.testing.assert_allclose(r.p_occ, rp.p_occ, rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(r.label, rp.label)
@@ -94,7 +105,8 @@ def test_a_box_sees_the_far_tail_of_a_wide_flat_gaussian_centred_beyond_one_hash
     )
     shape, r = query_box(s, None, np.array([0.0, -0.005, -0.005]), np.array([0.05, 0.005, 0.005]), 0.01, cfg)
     assert shape == (5, 1, 1)
-    expected = 0.5 * math.exp(-0.5 * (0.115 / 0.04) ** 2)  # pi = 0.5 at the first cell centre (x = 0.005)
+    # pi = 0.5 at the first cell centre (x = 0.005), the covariance widened by the cell's variance.
+    expected = 0.5 * math.exp(-0.5 * 0.115**2 / (0.04**2 + 0.01**2 / 12))
     assert r.p_occ[0] == pytest.approx(expected, rel=1e-4)
 
 
@@ -154,13 +166,14 @@ def test_room_free_inside_never_outside(mapped_room, scene):
 
 @pytest.mark.parametrize("res", [0.1, 0.2])
 def test_coarse_box_keeps_a_thin_wall_that_centre_sampling_misses(res):
-    # A wall of 1.5 cm Gaussians at x = 0.005: >= 3 sigma from every 0.1 / 0.2 m cell centre.
+    # A wall of 1.5 cm Gaussians at x = 0.02: >= 2 sigma from every 0.1 / 0.2 m cell centre, 2 cm inside
+    # its cell (a dense wall near a cell face reaches both cells when no free space tells its side).
     cfg = CoreConfig()
     s = GaussianStore(cfg.hash_cell)
     ys, zs = np.meshgrid(np.arange(0.0, 0.4, 0.02), np.arange(0.0, 0.4, 0.02), indexing="ij")
     n = ys.size
     s.append(
-        mu=np.stack([np.full(n, 0.005), ys.ravel(), zs.ravel()], axis=1),
+        mu=np.stack([np.full(n, 0.02), ys.ravel(), zs.ravel()], axis=1),
         cov=np.repeat(iso(0.015)[None], n, axis=0),
         logodds=np.full(n, 2.0),
         prob=np.repeat(one_hot(3)[None], n, axis=0),
@@ -168,7 +181,7 @@ def test_coarse_box_keeps_a_thin_wall_that_centre_sampling_misses(res):
     lo, hi = np.array([-0.2, 0.0, 0.0]), np.array([0.2, 0.4, 0.4])
     shape, r = query_box(s, None, lo, hi, res, cfg)
     state = r.state.reshape(shape)
-    wall_i = int((0.005 - lo[0]) // res)
+    wall_i = int((0.02 - lo[0]) // res)
     assert (state[wall_i] == STATE_OCCUPIED).all(), "the coarse cells holding the wall must be occupied"
     assert (r.label.reshape(shape)[wall_i] == 3).all()
     assert (np.delete(state, wall_i, axis=0) != STATE_OCCUPIED).all(), "cells away from the wall stay empty"
