@@ -20,7 +20,7 @@ from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.gaussian_math import precisions
-from gem_occ_ros.core.query import accumulate_box_sums
+from gem_occ_ros.core.query import BoxSums, accumulate_box_sums
 from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
@@ -173,7 +173,7 @@ class CompactGaussians:
         shape: tuple[int, int, int],
         resolution: float,
         cfg: CoreConfig,
-        sums: tuple[np.ndarray, np.ndarray, np.ndarray],
+        sums: BoxSums,
     ) -> None:
         """Add these Gaussians into the dense sums of a box grid (``core.query.box_sums``), read in place."""
         if self.n == 0:

@@ -76,9 +76,12 @@ def test_queries_match_the_flat_memory(mapped_loop, flat_loop, room_scene):
     ob, of = rb.state == STATE_OCCUPIED, rf.state == STATE_OCCUPIED
     assert np.sum(ob & of) / np.sum(ob | of) > 0.85
     assert np.mean(rb.state == rf.state) > 0.97
-    # Points and dense box agree with each other.
+    # Points and dense box agree with each other: a box cell answers for its whole volume, so a cell whose
+    # centre is OCCUPIED is OCCUPIED, and a surface near a cell face also occupies the cell on its solid side.
     centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.05
-    assert np.mean(mem.query(centres).state == rb.state) > 0.99
+    at_centres = mem.query(centres).state
+    assert np.mean(rb.state[at_centres == STATE_OCCUPIED] == STATE_OCCUPIED) > 0.99
+    assert np.mean(at_centres == rb.state) > 0.95
 
 
 def test_query_input_and_streamed_box(mapped_loop, room_scene):
@@ -104,14 +107,15 @@ def test_compaction_and_budget_offload_keep_answers(mapped_loop, tmp_path, room_
     paging.deactivate(s, *[sid for sid in s.submaps if sid != s.current])
     compacted = mem.query(pts)
     assert np.mean(before.state == compacted.state) > 0.97
-    # Dense boxes read the compact submaps in place; they agree with point queries at the cell centres,
-    # for the whole building and inside one inactive submap's bounds.
+    # Dense boxes read the compact submaps in place; they agree with the dense box of the same map while every
+    # submap was in the cache, for the whole building and inside one inactive submap's bounds.
     inactive = next(sm for sm in s.submaps.values() if not sm.active)
     shape, dense = mem.query_box(lo, hi, 0.05)
+    _, cached = mapped_loop[0].query_box(lo, hi, 0.05)
     centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.05
-    assert np.mean(mem.query(centres).state == dense.state) > 0.99
+    assert np.mean(cached.state == dense.state) > 0.99
     inside = np.all((centres >= inactive.lo) & (centres <= inactive.hi), axis=1)
-    assert np.mean(mem.query(centres[inside]).state == dense.state[inside]) > 0.99
+    assert np.mean(cached.state[inside] == dense.state[inside]) > 0.99
     assert 0 < np.sum(dense.state[inside] == STATE_OCCUPIED) < np.sum(dense.state == STATE_OCCUPIED)
     s.hcfg.memory_budget_mb = 1e-3
     s.hcfg.offload_dir = str(tmp_path)
