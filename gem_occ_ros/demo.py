@@ -259,7 +259,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     with step("metrics against the simulator's ground truth, picture"):
         mapper = load_map(map_path)
         metrics = map_metrics(mapper, gt, sequence=seq)
-        surface = evaluate_surface(mapper, sequence_target(seq), latency=False)
+        target = sequence_target(seq, max_range=mapper.config.mapper.max_range)
+        surface = evaluate_surface(mapper, target, latency=False)
         png = render_map_picture(mapper, out / "map.png", title=f"gem-occ demo: {seq.scene_id}")
     stamps = [float(fr.get("stamp", i)) for i, fr in enumerate(seq.meta.get("frames", []))]
     span = (max(stamps) - min(stamps)) / rate if len(stamps) > 1 and rate > 0 else 0.0

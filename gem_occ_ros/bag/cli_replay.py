@@ -233,16 +233,19 @@ def run_replay(
 def _online(replayer: Replayer, gt_seq: HIOccSequence | None) -> OnlineEvaluator | None:
     """An evaluator of the map while it is built, hooked to the replay's time steps (None without GT).
 
-    Time step ``i`` of the input is viewpoint ``i`` of ``gt_seq``; its stored depth says what the step saw.
+    Time step ``i`` of the input is viewpoint ``i`` of ``gt_seq``; its stored depth says what the step saw,
+    within the range the map reads (``mapper.max_range``).
     """
     if gt_seq is None or not gt_seq.has_scene_gt():
         return None
+    max_range = replayer.pipeline.config.mapper.max_range
     ev = OnlineEvaluator(sequence_scene(gt_seq), len(gt_seq))
 
     def step(index: int) -> None:
         if index >= len(gt_seq):
             return
-        ev.observe(index, step_views(gt_seq.viewpoint(index, target=False).observation))
+        views = step_views(gt_seq.viewpoint(index, target=False).observation, max_range=max_range)
+        ev.observe(index, views)
         if ev.due(index):
             with replayer.pipeline.locked_mapper() as m:
                 ev.checkpoint(m, index)

@@ -30,6 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--voxel", type=float, help="voxel size (m) of the evaluation grid (default: the sequence's eval grid)"
     )
+    parser.add_argument(
+        "--max-range",
+        type=float,
+        default=None,
+        help="depth beyond this (m) counts as not seen (default: the map's mapper.max_range, the range it reads; "
+        "0 = every depth)",
+    )
     parser.add_argument("--no-latency", action="store_true", help="do not time point and box queries")
 
 
@@ -78,9 +85,14 @@ def main(args: argparse.Namespace) -> int:
             raise InputError(f"--voxel must be positive, got {args.voxel}")
         grid = GridSpec.covering(grid.origin_array, grid.origin_array + grid.extent, args.voxel)
     mapper = load_map(args.map)
-    target = sequence_target(seq, grid=grid)
+    max_range = mapper.config.mapper.max_range if args.max_range is None else args.max_range
+    if max_range < 0:
+        raise InputError(f"--max-range must be >= 0, got {max_range}")
+    target = sequence_target(seq, grid=grid, max_range=max_range or None)
     result = evaluate_map(mapper, target, latency=not args.no_latency)
-    result.update({"map": str(args.map), "sequence": str(args.sequence), "scene_id": seq.scene_id})
+    result.update(
+        {"map": str(args.map), "sequence": str(args.sequence), "scene_id": seq.scene_id, "max_range": max_range}
+    )
     print(format_table(result))
     out = Path(args.out) if args.out else Path(args.map).with_name("eval.json")
     out.parent.mkdir(parents=True, exist_ok=True)

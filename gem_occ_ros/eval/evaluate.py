@@ -21,10 +21,11 @@ from gem_occ_ros.types import MapSource
 __all__ = ["evaluate_map", "sequence_scene", "sequence_steps_views", "sequence_target"]
 
 
-def sequence_steps_views(seq: HIOccSequence) -> Iterator[list[DepthView]]:
-    """Per viewpoint of the sequence, the (K, T_world_cam, depth) of its cameras."""
+def sequence_steps_views(seq: HIOccSequence, *, max_range: float | None = None) -> Iterator[list[DepthView]]:
+    """Per viewpoint of the sequence, the (K, T_world_cam, depth) of its cameras (depth beyond ``max_range``
+    counts as not seen: :func:`gem_occ_ros.eval.online.step_views`)."""
     for vp in seq.viewpoints(targets=False):
-        yield step_views(vp.observation)
+        yield step_views(vp.observation, max_range=max_range)
 
 
 def sequence_scene(seq: HIOccSequence, grid: GridSpec | None = None) -> EvalScene:
@@ -46,9 +47,12 @@ def sequence_scene(seq: HIOccSequence, grid: GridSpec | None = None) -> EvalScen
     return eval_scene(scene, g, solid=solid)
 
 
-def sequence_target(seq: HIOccSequence, *, grid: GridSpec | None = None, tau: float | None = None) -> EvalTarget:
-    """The evaluation target of a whole sequence (surface ground truth under what its depth observed)."""
-    return build_target(sequence_scene(seq, grid), sequence_steps_views(seq), tau=tau)
+def sequence_target(
+    seq: HIOccSequence, *, grid: GridSpec | None = None, tau: float | None = None, max_range: float | None = None
+) -> EvalTarget:
+    """The evaluation target of a whole sequence (surface ground truth under what its depth observed, within
+    ``max_range`` of the camera when given: the range the map reads)."""
+    return build_target(sequence_scene(seq, grid), sequence_steps_views(seq, max_range=max_range), tau=tau)
 
 
 def evaluate_map(

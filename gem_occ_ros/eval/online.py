@@ -28,10 +28,24 @@ DEFAULT_CHECKPOINTS = 10
 _UNSEEN, _VISIT, _AWAY, _DONE = 0, 1, 2, 3
 
 
-def step_views(step: Observation | ObservationGroup) -> list[DepthView]:
-    """(K, T_world_cam, depth) of each camera of a time step that has depth."""
+def step_views(step: Observation | ObservationGroup, *, max_range: float | None = None) -> list[DepthView]:
+    """(K, T_world_cam, depth) of each camera of a time step that has depth.
+
+    Args:
+        step: The time step.
+        max_range: Depth beyond this (m) counts as not seen (the range the map reads, ``mapper.max_range``:
+            a voxel only farther views saw is one no map of that range could know); None keeps every depth.
+    """
     group = list(step) if isinstance(step, ObservationGroup) else [step]
-    return [(o.K, o.T_world_cam, o.depth) for o in group if o.depth is not None]
+    views: list[DepthView] = []
+    for o in group:
+        if o.depth is None:
+            continue
+        depth = np.asarray(o.depth)
+        if max_range is not None:
+            depth = np.where(depth <= max_range, depth, 0.0).astype(depth.dtype)
+        views.append((o.K, o.T_world_cam, depth))
+    return views
 
 
 def checkpoint_steps(steps: int, checkpoints: int = DEFAULT_CHECKPOINTS) -> list[int]:

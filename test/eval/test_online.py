@@ -81,3 +81,15 @@ def test_a_map_that_relabels_the_wall_on_the_revisit() -> None:
     assert s.revisit_consistency == pytest.approx((known - occupied) / known)  # free voxels stayed free
     assert s.iou == [1.0, 0.0, 1.0]  # the label does not enter occupancy IoU
     assert s.progress_auc == pytest.approx(0.5 / 3 + 0.5 / 3 + 0.5 / 3)
+
+
+def test_depth_beyond_the_map_range_counts_as_not_seen() -> None:
+    from gem_occ_ros.eval.online import step_views
+    from gem_occ_ros.types import Observation
+
+    depth = np.array([[1.0, 4.0], [6.0, 0.0]], np.float32)
+    obs = Observation(stamp=0.0, rgb=np.zeros((2, 2, 3), np.uint8), K=np.eye(3), T_world_cam=np.eye(4), depth=depth)
+    ((_, _, kept),) = step_views(obs, max_range=5.0)
+    np.testing.assert_array_equal(kept, [[1.0, 4.0], [0.0, 0.0]])
+    ((_, _, every),) = step_views(obs)
+    np.testing.assert_array_equal(every, depth)
