@@ -15,7 +15,8 @@ the HierarchicalMemory. Reported per run:
   whole building at the evaluation voxel, hierarchical (streamed submap by submap) vs flat;
 - IoU / mIoU of both on the GT grid, over voxels either map observed, and over the voxels the sequence's
   depth observed (``*_seen``: one mask for both, independent of the maps);
-- integrate ms per observation, mean and p95, of both.
+- integrate ms per observation, mean, median and p95, of both; with ``--plot``, a figure of ms per
+  observation against observations (running median) for every building, both memories.
 """
 
 from __future__ import annotations
@@ -64,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--local-queries", type=int, default=8, help="local dense queries timed per map")
     parser.add_argument("--config", default=None, help="parameters YAML (default: built-in defaults)")
     parser.add_argument("--json", default="out/bench/building.json", help="where to write the results")
+    parser.add_argument(
+        "--plot", default="", help="PNG of integrate ms per observation against observations (none when empty)"
+    )
+    parser.add_argument(
+        "--plot-also", default="", help="comma-separated JSON files of earlier runs whose rows join the plot"
+    )
 
 
 def _sequence(
@@ -276,6 +283,10 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
         "integrate_ms_hier": round(float(np.mean(h_ms)), 1),
         "integrate_p95_ms_flat": round(float(np.percentile(f_ms, 95)), 1),
         "integrate_p95_ms_hier": round(float(np.percentile(h_ms, 95)), 1),
+        "integrate_median_ms_flat": round(float(np.median(f_ms)), 1),
+        "integrate_median_ms_hier": round(float(np.median(h_ms)), 1),
+        "integrate_ms_series_flat": [round(v, 2) for v in f_ms],
+        "integrate_ms_series_hier": [round(v, 2) for v in h_ms],
         "sim_s": round(t_sim, 1),
     }
 
@@ -289,6 +300,7 @@ _COLUMNS = [
     ("iou_flat", "IoU flat"), ("iou_hier", "IoU hier"), ("miou_flat", "mIoU flat"), ("miou_hier", "mIoU hier"),
     ("iou_seen_flat", "IoU seen flat"), ("iou_seen_hier", "IoU seen hier"),
     ("integrate_ms_flat", "int ms flat"), ("integrate_ms_hier", "int ms hier"),
+    ("integrate_median_ms_flat", "med flat"), ("integrate_median_ms_hier", "med hier"),
     ("integrate_p95_ms_flat", "p95 flat"), ("integrate_p95_ms_hier", "p95 hier"),
 ]  # fmt: skip
 
@@ -301,6 +313,37 @@ def _table(rows: list[dict[str, Any]]) -> str:
     sep = "-|-".join("-" * w for w in widths)
     body = [" | ".join(c[i].ljust(widths[i]) for i in range(len(heads))) for c in cells]
     return "\n".join([line, sep, *body])
+
+
+PLOT_WINDOW = 25
+"""Observations per running median in the ms-per-observation plot."""
+
+
+def plot_series(rows: list[dict[str, Any]], path: Path) -> None:
+    """Integrate ms per observation against observations, both memories, one line pair per building."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
+    for i, r in enumerate(rows):
+        colour = f"C{i}"
+        for kind, style in (("flat", "--"), ("hier", "-")):
+            ms = np.asarray(r[f"integrate_ms_series_{kind}"], dtype=float)
+            w = min(PLOT_WINDOW, len(ms))
+            med = np.array([np.median(ms[max(0, j - w + 1) : j + 1]) for j in range(len(ms))])
+            ax.plot(np.arange(1, len(ms) + 1), med, style, color=colour, lw=1.2,
+                    label=f"{r['building']} ({r['rooms']} rooms) {kind}")  # fmt: skip
+    ax.set_xlabel("observations integrated")
+    ax.set_ylabel(f"integrate ms / observation (running median of {PLOT_WINDOW})")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -329,6 +372,10 @@ def main(args: argparse.Namespace) -> int:
     print(_table(rows))
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows}, indent=1))
+    out.write_text(json.dumps({"rows": rows}))
     print(f"wrote {out}")
+    if args.plot:
+        earlier = [r for f in str(args.plot_also).split(",") if f for r in json.loads(Path(f).read_text())["rows"]]
+        plot_series(earlier + rows, Path(args.plot))
+        print(f"wrote {args.plot}")
     return 0

@@ -14,12 +14,16 @@ import numpy as np
 __all__ = [
     "EMPTY_KEY",
     "cell_key",
+    "delete_slot",
     "find_slot",
     "grow_table",
     "insert_slot",
+    "key_bounds",
     "near_pair",
     "new_table",
     "pack_keys",
+    "resize_table",
+    "table_size",
     "unpack_key",
     "unpack_keys",
 ]
@@ -59,6 +63,18 @@ def pack_keys(ijk: np.ndarray) -> np.ndarray:
     """``cell_key`` of every row of (M, 3) integer cell indices, vectorized: (M,) int64."""
     c = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
     return ((c[:, 0] + _OFF) & _MASK21) << 42 | ((c[:, 1] + _OFF) & _MASK21) << 21 | ((c[:, 2] + _OFF) & _MASK21)
+
+
+@nb.njit(cache=True)
+def key_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) cell indices (3,) int64 over packed ``keys`` (at least one), without unpacking them all."""
+    lo = np.full(3, np.iinfo(np.int64).max, dtype=np.int64)
+    hi = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
+    for i in range(keys.shape[0]):
+        ix, iy, iz = unpack_key(keys[i])
+        lo[0], lo[1], lo[2] = min(lo[0], ix), min(lo[1], iy), min(lo[2], iz)
+        hi[0], hi[1], hi[2] = max(hi[0], ix), max(hi[1], iy), max(hi[2], iz)
+    return lo, hi
 
 
 def unpack_keys(keys: np.ndarray) -> np.ndarray:
@@ -106,6 +122,29 @@ def insert_slot(keys: np.ndarray, key: int) -> tuple[int, bool]:
 
 
 @nb.njit(cache=True)
+def delete_slot(keys: np.ndarray, vals: np.ndarray, slot: int, fill: int) -> None:
+    """Empty ``slot`` of a linear-probing table, shifting later keys of its probe run back (no tombstones),
+    so ``find_slot`` stays exact. ``vals`` moves with ``keys``; the freed slot gets ``fill``."""
+    mask = keys.shape[0] - 1
+    i = slot
+    j = slot
+    while True:
+        j = (j + 1) & mask
+        k = keys[j]
+        if k == EMPTY_KEY:
+            break
+        home = _hash(k, mask)
+        # The key at j may fill slot i only if its home slot does not lie cyclically in (i, j].
+        if (i < j and i < home <= j) or (i > j and (home > i or home <= j)):
+            continue
+        keys[i] = k
+        vals[i] = vals[j]
+        i = j
+    keys[i] = EMPTY_KEY
+    vals[i] = fill
+
+
+@nb.njit(cache=True)
 def new_table(capacity: int) -> np.ndarray:
     """An empty key array with at least ``capacity`` slots (rounded up to a power of two, >= 16)."""
     cap = 16
@@ -121,6 +160,22 @@ def _rehash(old_keys: np.ndarray, old_vals: np.ndarray, new_keys: np.ndarray, ne
         if k != EMPTY_KEY:
             j, _ = insert_slot(new_keys, k)
             new_vals[j] = old_vals[s]
+
+
+def table_size(capacity: int) -> int:
+    """Slots of ``new_table(capacity)``: the power of two >= capacity, at least 16."""
+    size = 16
+    while size < capacity:
+        size *= 2
+    return size
+
+
+def resize_table(keys: np.ndarray, vals: np.ndarray, capacity: int, *, fill: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(keys, vals) re-hashed into a table of ``new_table(capacity)``'s size; slots without a key hold ``fill``."""
+    new_keys = new_table(capacity)
+    new_vals = np.full((new_keys.shape[0], *vals.shape[1:]), fill, dtype=vals.dtype)
+    _rehash(keys, vals, new_keys, new_vals)
+    return new_keys, new_vals
 
 
 def grow_table(

@@ -68,7 +68,8 @@ class CompactGaussians:
     @classmethod
     def from_store(cls, store: GaussianStore, *, anchor: np.ndarray, float16: bool) -> CompactGaussians:
         """Encode the live Gaussians of ``store``, in the order of their x centre."""
-        return cls.from_arrays(store.arrays(), anchor=anchor, float16=float16)
+        # Views of the live rows: ``from_arrays`` gathers them in x order into arrays of its own.
+        return cls.from_arrays({k: store.raw(k)[: store.n] for k in FIELDS}, anchor=anchor, float16=float16)
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], *, anchor: np.ndarray, float16: bool) -> CompactGaussians:

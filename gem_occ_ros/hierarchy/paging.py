@@ -14,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.maintenance import maintain
-from gem_occ_ros.core.spatial_hash import unpack_keys
+from gem_occ_ros.core.spatial_hash import key_bounds
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.state import HierarchyState
@@ -71,8 +70,7 @@ def file_free(s: HierarchyState) -> None:
     fa = s.free.arrays()
     if len(fa["keys"]) == 0:
         return
-    voxels = unpack_keys(fa["keys"])
-    own = s.owner((voxels + 0.5) * s.free.voxel)
+    own = s.owner_of_keys(fa["keys"])
     # Owner ids are small integers: a count and a flag table instead of sorting 1e5 voxels (unique, isin).
     present = np.flatnonzero(np.bincount(own))
     ids = [int(i) for i in present if i in s.submaps and not s.submaps[int(i)].active]
@@ -81,27 +79,39 @@ def file_free(s: HierarchyState) -> None:
     filed = np.zeros(int(present[-1]) + 1, dtype=bool)
     filed[ids] = True
     out = filed[own]
-    for o in ids:
+    # Only the voxels that leave are grouped by owner (a stable sort keeps table order within a group).
+    rows = np.flatnonzero(out)
+    rows = rows[np.argsort(own[rows], kind="stable")]
+    ends = np.cumsum(np.bincount(own[rows], minlength=len(filed))[ids])
+    starts = np.concatenate([[0], ends[:-1]])
+    for o, a, b in zip(ids, starts, ends):
         sm = s.submaps[o]
-        sel = own == o
+        sel = rows[a:b]
         u, counts, masks = fa["keys"][sel], fa["counts"][sel], fa["masks"][sel]
         if sm.free is not None:
             # Voxels seen while active and before (table keys are unique, the union is not): duplicates
-            # merge as FreeSpaceCache.extend does.
-            old = sm.free.to_arrays()
-            u, inv = np.unique(np.concatenate([u, old["keys"]]), return_inverse=True)
-            counts = np.bincount(inv, weights=np.concatenate([counts, old["counts"]]), minlength=len(u))
-            merged = np.zeros(len(u), np.int64)
-            np.bitwise_or.at(merged, inv, np.concatenate([masks, old["masks"]]))
-            counts, masks = counts.astype(np.int64), merged
+            # merge as FreeSpaceCache.extend does (counts add, masks OR).
+            u, counts, masks = _union_free(u, counts, masks, sm.free.to_arrays())
         sm.free = CompactFree(u, counts, masks, voxel=s.free.voxel)
-        ijk = unpack_keys(u)
-        i_lo, i_hi = column_minmax(ijk)
+        i_lo, i_hi = key_bounds(u)
         sm.lo = np.minimum(sm.lo, i_lo * s.free.voxel)
         sm.hi = np.maximum(sm.hi, (i_hi + 1) * s.free.voxel)
-    keep = ~out
-    s.free = FreeSpaceCache.from_arrays({k: v[keep] for k, v in fa.items()}, voxel=s.free.voxel)
-    s.reset_free_bounds(voxels[keep])
+    kept = {k: v[~out] for k, v in fa.items()}
+    s.free = FreeSpaceCache.from_arrays(kept, voxel=s.free.voxel)
+    s.reset_free_bounds(kept["keys"])
+
+
+def _union_free(
+    keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, old: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sorted union of two voxel sets: counts of a voxel in both add, masks OR."""
+    k = np.concatenate([keys, old["keys"]])
+    order = np.argsort(k, kind="stable")
+    k = k[order]
+    first = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+    c = np.add.reduceat(np.concatenate([counts, old["counts"]]).astype(np.int64)[order], first)
+    m = np.bitwise_or.reduceat(np.concatenate([masks, old["masks"]]).astype(np.int64)[order], first)
+    return k[first], c, m
 
 
 def compact_config(s: HierarchyState) -> CoreConfig:

@@ -33,6 +33,7 @@ import numpy as np
 from scipy import ndimage
 
 from gem_occ_ros.core.arrays import column_minmax
+from gem_occ_ros.core.spatial_hash import unpack_key
 
 __all__ = ["Opening", "SegmentInfo", "Segmentation", "segment_rooms"]
 
@@ -95,6 +96,12 @@ class Segmentation:
         # One compiled pass (floor, bounds, gather) instead of a numpy pass per step (~10 ms per 250k points).
         return _lookup_kernel(pts, self.owner, np.asarray(self.origin, np.int64), 1.0 / self.voxel)
 
+    def lookup_keys(self, keys: np.ndarray, voxel: float) -> np.ndarray:
+        """``lookup`` of the centres of the voxels of edge ``voxel`` with packed ``keys`` (same arithmetic,
+        without an (N, 3) array of centres)."""
+        k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
+        return _lookup_keys_kernel(k, float(voxel), self.owner, np.asarray(self.origin, np.int64), 1.0 / self.voxel)
+
     def open_voxels(self) -> tuple[np.ndarray, np.ndarray]:
         """(flat keys of the labelled open voxels in world indices (M, 3) int64, their labels (M,))."""
         ijk = np.argwhere(self.open_labels > 0)
@@ -113,6 +120,24 @@ def _lookup_kernel(pts: np.ndarray, owner: np.ndarray, origin: np.ndarray, inv_v
         a = np.int64(np.floor(np.float64(pts[i, 0]) * inv_voxel)) - origin[0]
         b = np.int64(np.floor(np.float64(pts[i, 1]) * inv_voxel)) - origin[1]
         c = np.int64(np.floor(np.float64(pts[i, 2]) * inv_voxel)) - origin[2]
+        if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
+            out[i] = owner[a, b, c]
+    return out
+
+
+@nb.njit(cache=True)
+def _lookup_keys_kernel(
+    keys: np.ndarray, voxel: float, owner: np.ndarray, origin: np.ndarray, inv_voxel: float
+) -> np.ndarray:
+    n = keys.shape[0]
+    nx, ny, nz = owner.shape
+    out = np.zeros(n, dtype=np.int32)
+    for i in range(n):
+        ix, iy, iz = unpack_key(keys[i])
+        # (index + 0.5) * voxel in float64, as the centres ``lookup`` would be given.
+        a = np.int64(np.floor((np.float64(ix) + 0.5) * voxel * inv_voxel)) - origin[0]
+        b = np.int64(np.floor((np.float64(iy) + 0.5) * voxel * inv_voxel)) - origin[1]
+        c = np.int64(np.floor((np.float64(iz) + 0.5) * voxel * inv_voxel)) - origin[2]
         if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
             out[i] = owner[a, b, c]
     return out

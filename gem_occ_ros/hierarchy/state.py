@@ -27,7 +27,7 @@ import numpy as np
 from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
-from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+from gem_occ_ros.core.spatial_hash import key_bounds, pack_keys, unpack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactGaussians
 from gem_occ_ros.hierarchy.config import HierarchyConfig
@@ -125,6 +125,13 @@ class HierarchyState:
         lab = self.seg.lookup(pts)
         return self.seg_ids[np.minimum(lab, len(self.seg_ids) - 1)]
 
+    def owner_of_keys(self, keys: np.ndarray) -> np.ndarray:
+        """:meth:`owner` of the centres of the free-cache voxels with packed ``keys``."""
+        if self.seg is None or len(keys) == 0:
+            return np.zeros(len(keys), dtype=np.int32)
+        lab = self.seg.lookup_keys(keys, self.free.voxel)
+        return self.seg_ids[np.minimum(lab, len(self.seg_ids) - 1)]
+
     def wall_ijk(self, mu: np.ndarray, logodds: np.ndarray) -> np.ndarray:
         """Free-voxel indices (W, 3) of the Gaussians that are wall evidence for the segmentation."""
         sel = logodds > self.hcfg.wall_min_logodds
@@ -135,9 +142,9 @@ class HierarchyState:
         return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
 
     def reset_free_bounds(self, ijk: np.ndarray) -> None:
-        """Bounds of the active free cache from its voxel indices (M, 3)."""
+        """Bounds of the active free cache from its voxel indices (M, 3), or their packed keys (M,)."""
         if len(ijk):
-            lo, hi = column_minmax(ijk)
+            lo, hi = key_bounds(ijk) if ijk.ndim == 1 else column_minmax(ijk)
             self.free_lo = lo * self.free.voxel
             self.free_hi = (hi + 1) * self.free.voxel
         else:
