@@ -51,7 +51,7 @@ def plot_suite(runs: list[dict[str, Any]], out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(11, 4))
     names = list(first["methods"])
     classes = list(next(iter(first["methods"].values()))["per_class"])
     width = 0.8 / max(1, len(names))
@@ -65,7 +65,7 @@ def plot_suite(runs: list[dict[str, Any]], out: Path) -> list[Path]:
         )
     ax.set_xticks([i + 0.4 for i in range(len(classes))], classes, rotation=45, fontsize=7)
     ax.set(ylabel="IoU", title=f"per-class IoU: {first['key']}")
-    ax.legend(fontsize=6)
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     written.append(out / "per_class.png")
     fig.savefig(written[-1], dpi=110)
@@ -86,7 +86,9 @@ def plot_suite(runs: list[dict[str, Any]], out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
-    buildings = sorted((r for r in runs if r["spec"]["scene"] == "building"), key=lambda r: r["grid_m3"])
+    # The size curve: buildings of one frame count and image size that differ in their number of rooms.
+    sized = [r for r in runs if r["spec"]["scene"] == "building" and r["spec"].get("rooms_per_side")]
+    buildings = sorted(sized, key=lambda r: r["grid_m3"])
     if buildings:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         keys = list(buildings[0]["methods"])
@@ -94,7 +96,8 @@ def plot_suite(runs: list[dict[str, Any]], out: Path) -> list[Path]:
             pts = [(r["grid_m3"], r["methods"][key]) for r in buildings if key in r["methods"]]
             axes[0].plot([p[0] for p in pts], [p[1]["ms_per_frame"] for p in pts], marker="o", label=pts[0][1]["name"])
             axes[1].plot([p[0] for p in pts], [p[1]["memory_mb"] for p in pts], marker="o", label=pts[0][1]["name"])
-        axes[0].set(xlabel="building volume (m³)", ylabel="median integrate ms/frame", title="cost vs building size")
+        title = f"cost vs building size ({buildings[0]['spec']['frames']} frames each)"
+        axes[0].set(xlabel="building volume (m³)", ylabel="median integrate ms/frame", title=title)
         axes[1].set(xlabel="building volume (m³)", ylabel="MB at the end", title="memory vs building size")
         axes[1].legend(fontsize=6)
         fig.tight_layout()

@@ -6,6 +6,9 @@ rooms of growing length and buildings of growing size for the cost curves. Every
 ``dask.distributed`` (a LocalCluster by default, ``--scheduler ADDRESS`` for a running one; ``--workers 0``
 runs in this process, without dask). Writes ``suite.json``, ``suite.md`` and plots into ``--out``, and
 with ``--realdata`` the 7-Scenes depth-consistency table. ``--quick`` is the subset ``make test`` runs.
+
+Time: the full suite with ``--quality --realdata`` took 14 minutes with 2 workers on a shared 2-core machine
+(8 sequences, 13.9 minutes; BENCHMARKS.md), the quick subset about a minute.
 """
 
 from __future__ import annotations
@@ -60,7 +63,9 @@ last two buildings (2 and 4 rooms per corridor side) the cost-vs-size curve."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quick", action="store_true", help="the small subset (about a minute; make test runs it)")
+    parser.add_argument(
+        "--quick", action="store_true", help="the small subset (about a minute; the full suite about 15 minutes)"
+    )
     parser.add_argument("--out", default="out/bench/suite", help="folder of suite.json, suite.md and the plots")
     parser.add_argument("--workers", type=int, default=2, help="dask LocalCluster workers; 0 = no dask")
     parser.add_argument("--scheduler", default="", help="address of a running dask scheduler (tcp://host:port)")
