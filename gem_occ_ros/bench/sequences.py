@@ -2,7 +2,8 @@
 
 One call of :func:`run_sequence` renders a fixed-seed sequence, gives every method the same frames (noisy
 depth, labels and poses when the noise preset asks for it) and scores each map with the evaluation module
-(:mod:`gem_occ_ros.eval`): surface ground truth under the visibility of the sequence's clean depth, occupancy
+(:mod:`gem_occ_ros.eval`): surface ground truth under the visibility of the sequence's clean depth within the
+mappers' ``max_range`` (5 m; no mapper integrates depth beyond it, so none is asked about it), occupancy
 IoU, 11-class mIoU and per-class IoU, free accuracy, unknown rate, progress AUC and revisit consistency, plus
 integrate ms per frame and MB along the sequence. Every mapper is read through the same point queries at
 voxel centres. What is returned is plain JSON data, so a dask worker can send it back.
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.data.grid import GridSpec
 from gem_occ_ros.data.metrics import json_safe
 from gem_occ_ros.data.noise import NoiseConfig
@@ -63,7 +65,8 @@ class SequenceSpec:
 
 
 def render(spec: SequenceSpec) -> tuple[Scene, list[list[Observation]], list[list[DepthView]]]:
-    """(scene, the observations of each viewpoint, the clean posed depth of each viewpoint's cameras)."""
+    """(scene, the observations of each viewpoint, the clean posed depth of each viewpoint's cameras, with depth
+    beyond the mappers' ``max_range`` invalid)."""
     from gem_occ_ros.data.sim import iter_frames, make_scene
 
     if spec.noise not in NOISE:
@@ -74,12 +77,14 @@ def render(spec: SequenceSpec) -> tuple[Scene, list[list[Observation]], list[lis
         scene = make_scene(spec.scene, spec.seed)
     views: list[list[Observation]] = []
     clean: list[list[DepthView]] = []
+    max_range = MapperConfig().mapper.max_range
     for f in iter_frames(
         scene, spec.seed, frames=spec.frames, width=spec.width, height=spec.height, noise=NOISE[spec.noise]
     ):
         o = f.observation
         views.append(list(o) if isinstance(o, ObservationGroup) else [o])
-        clean.append([(K, T, d) for K, T, d, _ in f.clean])
+        # The target sees what the mappers may integrate: every mapper drops depth beyond max_range.
+        clean.append([(K, T, np.where(d <= max_range, d, 0.0).astype(np.float32)) for K, T, d, _ in f.clean])
     return scene, views, clean
 
 
