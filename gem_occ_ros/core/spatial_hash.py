@@ -14,7 +14,6 @@ import numpy as np
 __all__ = [
     "EMPTY_KEY",
     "cell_key",
-    "delete_slot",
     "find_slot",
     "grow_table",
     "insert_slot",
@@ -22,8 +21,6 @@ __all__ = [
     "near_pair",
     "new_table",
     "pack_keys",
-    "resize_table",
-    "table_size",
     "unpack_key",
     "unpack_keys",
 ]
@@ -122,29 +119,6 @@ def insert_slot(keys: np.ndarray, key: int) -> tuple[int, bool]:
 
 
 @nb.njit(cache=True)
-def delete_slot(keys: np.ndarray, vals: np.ndarray, slot: int, fill: int) -> None:
-    """Empty ``slot`` of a linear-probing table, shifting later keys of its probe run back (no tombstones),
-    so ``find_slot`` stays exact. ``vals`` moves with ``keys``; the freed slot gets ``fill``."""
-    mask = keys.shape[0] - 1
-    i = slot
-    j = slot
-    while True:
-        j = (j + 1) & mask
-        k = keys[j]
-        if k == EMPTY_KEY:
-            break
-        home = _hash(k, mask)
-        # The key at j may fill slot i only if its home slot does not lie cyclically in (i, j].
-        if (i < j and i < home <= j) or (i > j and (home > i or home <= j)):
-            continue
-        keys[i] = k
-        vals[i] = vals[j]
-        i = j
-    keys[i] = EMPTY_KEY
-    vals[i] = fill
-
-
-@nb.njit(cache=True)
 def new_table(capacity: int) -> np.ndarray:
     """An empty key array with at least ``capacity`` slots (rounded up to a power of two, >= 16)."""
     cap = 16
@@ -160,22 +134,6 @@ def _rehash(old_keys: np.ndarray, old_vals: np.ndarray, new_keys: np.ndarray, ne
         if k != EMPTY_KEY:
             j, _ = insert_slot(new_keys, k)
             new_vals[j] = old_vals[s]
-
-
-def table_size(capacity: int) -> int:
-    """Slots of ``new_table(capacity)``: the power of two >= capacity, at least 16."""
-    size = 16
-    while size < capacity:
-        size *= 2
-    return size
-
-
-def resize_table(keys: np.ndarray, vals: np.ndarray, capacity: int, *, fill: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(keys, vals) re-hashed into a table of ``new_table(capacity)``'s size; slots without a key hold ``fill``."""
-    new_keys = new_table(capacity)
-    new_vals = np.full((new_keys.shape[0], *vals.shape[1:]), fill, dtype=vals.dtype)
-    _rehash(keys, vals, new_keys, new_vals)
-    return new_keys, new_vals
 
 
 def grow_table(

@@ -8,9 +8,7 @@ hierarchical memory can keep one store per submap and call them per submap:
     fuse_evidence(sub, batch, cfg)    # fusion into that submap only
     store.remove(mask); other.extend(sub)
 
-The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts the rows and
-renumbers the lists in place, visiting the rows once but probing the table only for the cells it empties:
-every cell's list then runs from its highest row to its lowest, as a rebuild from the centres would link it.
+The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts and rebuilds it.
 Per Gaussian: mu (3 f32), cov upper triangle xx,xy,xz,yy,yz,zz (6 f32), log-odds (f32), class distribution
 (11 f32, summing to the Gaussian's labelled share of w: 0 for geometry never labelled, see ``fusion``),
 accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
@@ -30,17 +28,7 @@ import numpy as np
 
 from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.gaussian_math import precisions_at
-from gem_occ_ros.core.spatial_hash import (
-    EMPTY_KEY,
-    cell_key,
-    delete_slot,
-    find_slot,
-    grow_table,
-    insert_slot,
-    new_table,
-    resize_table,
-    table_size,
-)
+from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
 from gem_occ_ros.labels import NUM_CLASSES
 
 __all__ = ["FIELDS", "GaussianStore"]
@@ -117,98 +105,6 @@ def _relink(
         heads[s] = g
         n_moved += 1
     return n_moved
-
-
-@nb.njit(cache=True)
-def _unlink_rows(
-    mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, keep: np.ndarray,
-    inv_cell: float,
-) -> tuple[bool, np.ndarray]:  # fmt: skip
-    # Lists without the dropped rows, in the numbering after compaction. Returns (ok, new next links);
-    # not ok (nothing changed) when a row's cell is not the one its centre falls in: then only a rebuild
-    # from the centres is right.
-    n = keep.shape[0]
-    new_idx = np.full(n, -1, dtype=np.int32)
-    m = 0
-    for g in range(n):
-        if keep[g]:
-            k = cell_key(
-                int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)),
-                int(np.floor(mu[g, 2] * inv_cell)),
-            )  # fmt: skip
-            if k != cell_of[g]:
-                return False, np.zeros(0, dtype=np.int32)
-            new_idx[g] = m
-            m += 1
-    # skip[g]: the first kept row on g's list from g on (-1: none); dropped runs resolved once each.
-    skip = np.full(n, -2, dtype=np.int32)
-    stack = np.empty(n, dtype=np.int32)
-    for g in range(n):
-        if keep[g]:
-            skip[g] = g
-    for r in range(n):
-        if skip[r] != -2:
-            continue
-        top = 0
-        cur = r
-        while cur >= 0 and skip[cur] == -2:
-            stack[top] = cur
-            top += 1
-            cur = nxt[cur]
-        res = -1 if cur < 0 else skip[cur]
-        for t in range(top):
-            skip[stack[t]] = res
-    out = np.full(m, -1, dtype=np.int32)
-    unsorted = np.zeros(0, dtype=np.int64)
-    bad = 0
-    for g in range(n):
-        if keep[g]:
-            h = nxt[g]
-            t = -1 if h < 0 else skip[h]
-            ng = new_idx[g]
-            out[ng] = -1 if t < 0 else new_idx[t]
-            if out[ng] > ng:
-                bad += 1
-    if bad:
-        unsorted = np.empty(bad, dtype=np.int64)
-        b = 0
-        for g in range(n):
-            if keep[g] and out[new_idx[g]] > new_idx[g]:
-                unsorted[b] = cell_of[g]
-                b += 1
-    emptied = 0
-    for s in range(keys.shape[0]):
-        h = heads[s]
-        if h >= 0:
-            t = skip[h]
-            heads[s] = -1 if t < 0 else new_idx[t]
-        if keys[s] != EMPTY_KEY and heads[s] < 0:
-            emptied += 1
-    if emptied:
-        # Cells left without a Gaussian leave the table (a rebuild holds only cells in use).
-        gone = np.empty(emptied, dtype=np.int64)
-        e = 0
-        for s in range(keys.shape[0]):
-            if keys[s] != EMPTY_KEY and heads[s] < 0:
-                gone[e] = keys[s]
-                e += 1
-        for e in range(emptied):
-            delete_slot(keys, heads, find_slot(keys, gone[e]), -1)
-    # A list a relink left out of order is sorted from its highest row down, as a rebuild links it.
-    for u in range(unsorted.shape[0]):
-        s = find_slot(keys, unsorted[u])
-        c = 0
-        g = heads[s]
-        while g >= 0:
-            stack[c] = g
-            c += 1
-            g = out[g]
-        rows = np.sort(stack[:c])[::-1]
-        heads[s] = rows[0]
-        for i in range(c - 1):
-            out[rows[i]] = rows[i + 1]
-        out[rows[c - 1]] = -1
-    return True, out
 
 
 @nb.njit(cache=True, nogil=True)
@@ -433,20 +329,10 @@ class GaussianStore:
         keep = np.ones(self.n, dtype=bool)
         keep[idx] = False
         m = int(keep.sum())
-        # The lists are renumbered in place, then the table takes the size a rebuild would give it (so the
-        # store's memory is the same).
-        size = table_size(4 * max(self._cells_used, 16))
-        ok, links = _unlink_rows(self._a["mu"], self._cell_of, self._next, self._keys, self._heads, keep, self.inv_cell)
-        for arr in (*self._a.values(), self._prec, self._cell_of):
+        for arr in (*self._a.values(), self._prec):
             _compact_rows(arr.reshape(arr.shape[0], -1), keep)
         self.n = m
-        if ok and links is not None:
-            self._next[:m] = links
-            self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY))
-            if size != self._keys.shape[0]:
-                self._keys, self._heads = resize_table(self._keys, self._heads, size, fill=-1)
-        else:
-            self.rebuild_hash()
+        self.rebuild_hash()
         return int(idx.size)
 
     def clear(self) -> None:

@@ -1,10 +1,10 @@
-"""GaussianStore.remove renumbers the hash in place and leaves it as a rebuild from the centres would."""
+"""GaussianStore.remove leaves the hash a rebuild from the centres makes, after moves and appends."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from gem_occ_ros.core.spatial_hash import EMPTY_KEY, delete_slot, find_slot, insert_slot, new_table
+from gem_occ_ros.core.spatial_hash import EMPTY_KEY
 from gem_occ_ros.core.store import GaussianStore
 
 
@@ -59,22 +59,3 @@ def test_removing_everything_and_refilling():
     assert s.n == 0 and _lists(s) == {}
     s.append(mu=rng.uniform(0.0, 0.5, (50, 3)))
     assert _lists(s) == _lists(_rebuilt(s))
-
-
-def test_deleted_slot_keeps_every_other_key_findable():
-    rng = np.random.default_rng(1)
-    keys = new_table(64)
-    vals = np.full(keys.shape[0], -1, dtype=np.int32)
-    stored = rng.choice(1 << 40, 30, replace=False).astype(np.int64)
-    for i, k in enumerate(stored):
-        slot, _ = insert_slot(keys, int(k))
-        vals[slot] = i
-    for k in stored[::3]:
-        delete_slot(keys, vals, find_slot(keys, int(k)), -1)
-    for i, k in enumerate(stored):
-        slot = find_slot(keys, int(k))
-        if i % 3 == 0:
-            assert slot < 0
-        else:
-            assert slot >= 0 and vals[slot] == i
-    assert np.count_nonzero(keys != EMPTY_KEY) == len(stored) - len(stored[::3])
