@@ -24,13 +24,13 @@ from gem_occ_ros.data.noise import NoiseConfig
 from gem_occ_ros.data.scene import Scene
 from gem_occ_ros.data.targets import DepthView
 from gem_occ_ros.errors import GemOccError, InputError
-from gem_occ_ros.eval.baselines import make_method
+from gem_occ_ros.eval.baselines import GemOccMapper, make_method
 from gem_occ_ros.eval.ground_truth import EvalScene, eval_scene
 from gem_occ_ros.eval.metrics import query_grid, score_grid
 from gem_occ_ros.eval.online import OnlineEvaluator
 from gem_occ_ros.eval.peers import PeerUnavailableError, make_peer
 from gem_occ_ros.eval.peers.base import FrameMapper
-from gem_occ_ros.types import Observation, ObservationGroup, QueryResult
+from gem_occ_ros.types import MapSource, Observation, ObservationGroup, QueryResult
 
 __all__ = ["NOISE", "PointSource", "SequenceSpec", "make_mapper", "render", "run_sequence"]
 
@@ -131,7 +131,9 @@ def _run_method(
 ) -> dict[str, Any]:
     """Integrate the sequence into ``m`` and score it (online checkpoints, then the final map)."""
     grid = escene.grid
-    src = PointSource(m)
+    # Each mapper answers the evaluation's cells as it is built to: GEM-Occ by its own box query (a cell answers
+    # for its volume), the voxel maps by point queries at cell centres (their voxels are the cells).
+    src: MapSource = m.mapper if isinstance(m, GemOccMapper) else PointSource(m)
     ev = OnlineEvaluator(escene, len(views), checkpoints=checkpoints)
     mb: list[dict[str, float]] = []
     for i, (v, c) in enumerate(zip(views, clean)):
