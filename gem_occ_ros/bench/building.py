@@ -315,7 +315,7 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join([line, sep, *body])
 
 
-PLOT_WINDOW = 25
+PLOT_WINDOW = 50
 """Observations per running median in the ms-per-observation plot."""
 
 
@@ -332,7 +332,9 @@ def plot_series(rows: list[dict[str, Any]], path: Path) -> None:
         for kind, style in (("flat", "--"), ("hier", "-")):
             ms = np.asarray(r[f"integrate_ms_series_{kind}"], dtype=float)
             w = min(PLOT_WINDOW, len(ms))
-            med = np.array([np.median(ms[max(0, j - w + 1) : j + 1]) for j in range(len(ms))])
+            # Trailing window, the first w observations sharing one: a first frame that compiles kernels
+            # does not dominate the start of the curve.
+            med = np.array([np.median(ms[max(0, j - w + 1) : max(j + 1, w)]) for j in range(len(ms))])
             ax.plot(np.arange(1, len(ms) + 1), med, style, color=colour, lw=1.2,
                     label=f"{r['building']} ({r['rooms']} rooms) {kind}")  # fmt: skip
     ax.set_xlabel("observations integrated")
