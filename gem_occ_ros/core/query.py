@@ -321,7 +321,8 @@ def finish_box_sums(sums: BoxSums) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def finish_cells(
     sums: BoxSums, n_free: np.ndarray, tau_occ: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The rule that turns box sums into cell answers (state, label, p_occ, label_prob; see ``docs/queries.md``).
+    """The rule that turns box sums into cell answers (state, label, p_occ, label_prob), as the box-query
+    paragraph of ``docs/interfaces.md`` states it for users.
 
     ``n_free``: how many of each cell's 8 octant centres the free space marks (uint8). A cell's p_occ is its
     occupancy over the cell (cell-widened covariances) where none is free; where some part of the cell is
