@@ -6,11 +6,11 @@ integrate's stats. The memory (``gem_occ_ros.memory.Memory``) does the mapping: 
 the local cache with room submaps (:class:`~gem_occ_ros.hierarchy.memory.HierarchicalMemory`), otherwise
 one flat store (:class:`~gem_occ_ros.core.flat.FlatMemory`).
 
-Map files (``core.persistence``, version 3; versions 1 and 2 still load): the header holds ``memory`` (``"flat"`` or ``"hierarchical"``),
+Map files (``core.persistence``, version 3): the header holds ``memory`` (``"flat"`` or ``"hierarchical"``),
 the configuration, and ``state``, the memory's own header; the arrays are the memory's own (``g_*``, ``h_*``,
-``f_*`` for the flat store; ``hier_*`` for the hierarchy), stored once. Version 1 files load too: a flat one
-from its ``g_* / h_* / f_*`` arrays, a hierarchical one from its ``hierarchy`` section (its flat copy is
-not read).
+``f_*`` for the flat store; ``hier_*`` for the hierarchy), stored once. Version 2 files load as they are, and
+version 1 files too: a flat one from its ``g_* / h_* / f_*`` arrays, a hierarchical one from its ``hierarchy``
+section (its flat copy is not read).
 """
 
 from __future__ import annotations
