@@ -25,6 +25,7 @@ import json
 import os
 import struct
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -59,6 +60,8 @@ _READ_ERRORS = (
     NotImplementedError,  # a compression method zipfile lacks
     RuntimeError,  # an encrypted member
     OverflowError,
+    SyntaxError,  # a .npy header numpy's literal parser cannot read
+    tokenize.TokenError,  # the same header, in numpy's fallback that re-tokenizes old headers
 )
 
 

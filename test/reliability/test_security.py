@@ -32,6 +32,7 @@ from gem_occ_ros.errors import DataError, InputError, MapFormatError
 from gem_occ_ros.map_paths import resolve_map_path
 from gem_occ_ros.mapper import Mapper
 from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.pipeline.query_gate import QueryGate
 from gem_occ_ros.predictor.oracle import OraclePredictor
 from gem_occ_ros.ros.services import MapServices
 
@@ -57,7 +58,13 @@ def _services(map_dir: Path, *, max_query_cells: int = 1000) -> MapServices:
     cfg = MapperConfig()
     cfg.hierarchy.enabled = False
     pipeline = MappingPipeline(cfg, mapper=Mapper(cfg, predictor=OraclePredictor()), realtime=False)
-    return MapServices(pipeline, map_dir=map_dir, max_query_cells=max_query_cells, logger=cast("RcutilsLogger", _Log()))
+    return MapServices(
+        pipeline,
+        map_dir=map_dir,
+        max_query_cells=max_query_cells,
+        gate=QueryGate(max_waiting=4, max_wait=10.0),
+        logger=cast("RcutilsLogger", _Log()),
+    )
 
 
 @pytest.fixture
