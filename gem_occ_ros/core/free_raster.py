@@ -17,13 +17,14 @@ on the visiting order.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot, unpack_key
 
-__all__ = ["rasterize_free"]
+__all__ = ["free_octants", "rasterize_free"]
 
 
 @nb.njit(cache=True)
@@ -152,3 +153,43 @@ def rasterize_free(
         _raster_lookup(keys, counts, masks, int(min_count), float(voxel), lo, res, nx, ny, nz, out)
         return
     _raster_scan(keys, counts, masks, start, stop, int(min_count), float(voxel), lo, res, nx, ny, nz, out)
+
+
+# Bound on the free-space sample points rasterized at once (2^3 per cell).
+_FREE_CHUNK_POINTS = 16_000_000
+
+
+def free_octants(
+    free_cells: Callable[[np.ndarray, tuple[int, int, int], float], np.ndarray],
+    bmin: np.ndarray,
+    shape: tuple[int, int, int],
+    res: float,
+) -> np.ndarray:
+    """Flat uint8 grid: how many of each cell's 2^3 points (i + 1/4 or 3/4) res are free (0..8).
+
+    The points sit at the centres of the cell's octants, clear of the free cache's sub-cell faces that a
+    cell centre of an aligned grid lies on, so the answer says how much of the cell is free.
+    """
+    nx, ny, nz = shape
+    out = np.empty((nx, ny, nz), dtype=np.uint8)
+    step = max(1, _FREE_CHUNK_POINTS // (8 * ny * nz))
+    for i0 in range(0, nx, step):
+        i1 = min(nx, i0 + step)
+        lo = bmin + np.array([i0 * res, 0.0, 0.0])
+        fine = free_cells(lo, (2 * (i1 - i0), 2 * ny, 2 * nz), 0.5 * res)
+        _count_octants(fine, i1 - i0, ny, nz, out[i0:i1])
+    return out.ravel()
+
+
+@nb.njit(cache=True, parallel=True)
+def _count_octants(fine: np.ndarray, n0: int, n1: int, n2: int, out: np.ndarray) -> None:
+    f1, f2 = 2 * n1, 2 * n2
+    for i in nb.prange(n0):
+        for j in range(n1):
+            for k in range(n2):
+                n = 0
+                for a in range(2):
+                    for b in range(2):
+                        row = ((2 * i + a) * f1 + 2 * j + b) * f2 + 2 * k
+                        n += int(fine[row]) + int(fine[row + 1])
+                out[i, j, k] = n

@@ -25,6 +25,7 @@ import numpy as np
 
 from gem_occ_ros.core.arrays import in_box
 from gem_occ_ros.core.config import CoreConfig
+from gem_occ_ros.core.free_raster import free_octants
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.gaussian_math import Sym6, inv6, quad6
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot
@@ -141,7 +142,10 @@ def finish_sums(
     label_prob float32). OCCUPIED where p_occ > ``tau_occ``, else FREE where ``free`` (bool per point /
     cell), else UNKNOWN; label = argmax + 1 where occupied (0 otherwise; IGNORE where occupied by Gaussians
     without a label); label_prob wherever any Gaussian contributed."""
-    return _finish_kernel(*sums, np.asarray(free, dtype=np.bool_), np.float32(tau_occ))
+    # The cell rule with the centre sums for the cell's own and "free" as all of its octants free.
+    logp, wsum, sem = sums
+    n_free = np.where(np.asarray(free, dtype=np.bool_), np.uint8(8), np.uint8(0))
+    return _finish_kernel(logp, wsum, sem, logp, n_free, np.float32(tau_occ))
 
 
 def check_points(points: np.ndarray) -> np.ndarray:
@@ -331,13 +335,14 @@ def finish_cells(
     ``tau_occ``, else FREE where at least half the octants are free, else UNKNOWN; labels from the cell sums
     (as :func:`finish_sums`).
     """
-    return _finish_cells_kernel(*sums, np.asarray(n_free, dtype=np.uint8), np.float32(tau_occ))
+    return _finish_kernel(*sums, np.asarray(n_free, dtype=np.uint8), np.float32(tau_occ))
 
 
 @nb.njit(cache=True, parallel=True)
-def _finish_cells_kernel(
+def _finish_kernel(
     logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray, n_free: np.ndarray, tau_occ: np.float32
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # float32 p_occ against float32 tau_occ; logp_c (at the centre) where any octant is free.
     n = logp.shape[0]
     n_c = sem.shape[1]
     state = np.empty(n, dtype=np.uint8)
@@ -354,42 +359,11 @@ def _finish_cells_kernel(
                     best = c
             lprob[i] = sem[i, best] / (wsum[i] + _EPS)
             if p > tau_occ:
-                label[i] = best + 1 if sem[i, best] > 0.0 else IGNORE
-        if p > tau_occ:
-            state[i] = STATE_OCCUPIED
-        elif n_free[i] >= 4:
-            state[i] = STATE_FREE
-        else:
-            state[i] = STATE_UNKNOWN
-    return state, label, p_occ, lprob
-
-
-@nb.njit(cache=True, parallel=True)
-def _finish_kernel(
-    logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, free: np.ndarray, tau_occ: np.float32
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    # float32 p_occ against float32 tau_occ.
-    n = logp.shape[0]
-    n_c = sem.shape[1]
-    state = np.empty(n, dtype=np.uint8)
-    label = np.zeros(n, dtype=np.uint8)
-    p_occ = np.empty(n, dtype=np.float32)
-    lprob = np.zeros(n, dtype=np.float32)
-    for i in nb.prange(n):
-        p = np.float32(-math.expm1(logp[i]))
-        p_occ[i] = p
-        if wsum[i] > 0.0:
-            best = 0
-            for c in range(1, n_c):
-                if sem[i, c] > sem[i, best]:
-                    best = c
-            lprob[i] = sem[i, best] / (wsum[i] + _EPS)
-            if p > tau_occ:
                 # No class mass: every contributing Gaussian is geometry without a label.
                 label[i] = best + 1 if sem[i, best] > 0.0 else IGNORE
         if p > tau_occ:
             state[i] = STATE_OCCUPIED
-        elif free[i]:
+        elif n_free[i] >= 4:
             state[i] = STATE_FREE
         else:
             state[i] = STATE_UNKNOWN
@@ -491,44 +465,9 @@ def query_box_with(
         return _query_box_supersampled(splat, free_cells, bmin, shape, float(resolution), sub, cfg, n_classes)
     sums = box_sums(shape, n_classes)
     splat(bmin, shape, float(resolution), sums)
-    n_free = _free_over_cells(free_cells, bmin, shape, float(resolution))
+    n_free = free_octants(free_cells, bmin, shape, float(resolution))
     state, label, p_occ, lprob = finish_cells(sums, n_free, cfg.tau_occ)
     return QueryResult(state=state, label=label, p_occ=p_occ, label_prob=lprob)
-
-
-# Bound on the free-space sample points rasterized at once (2^3 per cell).
-_FREE_CHUNK_POINTS = 16_000_000
-
-
-def _free_over_cells(free_cells: FreeFn, bmin: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
-    """Flat uint8 grid: how many of each cell's 2^3 points (i + 1/4 or 3/4) res are free (0..8).
-
-    The points sit at the centres of the cell's octants, clear of the free cache's sub-cell faces that a
-    cell centre of an aligned grid lies on, so the answer says how much of the cell is free.
-    """
-    nx, ny, nz = shape
-    out = np.empty((nx, ny, nz), dtype=np.uint8)
-    step = max(1, _FREE_CHUNK_POINTS // (8 * ny * nz))
-    for i0 in range(0, nx, step):
-        i1 = min(nx, i0 + step)
-        lo = bmin + np.array([i0 * res, 0.0, 0.0])
-        fine = free_cells(lo, (2 * (i1 - i0), 2 * ny, 2 * nz), 0.5 * res)
-        _count_octants(fine, i1 - i0, ny, nz, out[i0:i1])
-    return out.ravel()
-
-
-@nb.njit(cache=True, parallel=True)
-def _count_octants(fine: np.ndarray, n0: int, n1: int, n2: int, out: np.ndarray) -> None:
-    f1, f2 = 2 * n1, 2 * n2
-    for i in nb.prange(n0):
-        for j in range(n1):
-            for k in range(n2):
-                n = 0
-                for a in range(2):
-                    for b in range(2):
-                        row = ((2 * i + a) * f1 + 2 * j + b) * f2 + 2 * k
-                        n += int(fine[row]) + int(fine[row + 1])
-                out[i, j, k] = n
 
 
 # Bound on the sub-cells evaluated at once by a supersampled box query (memory of the splat accumulators).
