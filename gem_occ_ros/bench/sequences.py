@@ -27,7 +27,7 @@ from gem_occ_ros.errors import GemOccError, InputError
 from gem_occ_ros.eval.baselines import GemOccMapper, make_method
 from gem_occ_ros.eval.ground_truth import EvalScene, eval_scene
 from gem_occ_ros.eval.metrics import query_grid, score_grid
-from gem_occ_ros.eval.online import OnlineEvaluator
+from gem_occ_ros.eval.online import OnlineEvaluator, within_range
 from gem_occ_ros.eval.peers import PeerUnavailableError, make_peer
 from gem_occ_ros.eval.peers.base import FrameMapper
 from gem_occ_ros.types import MapSource, Observation, ObservationGroup, QueryResult
@@ -84,7 +84,7 @@ def render(spec: SequenceSpec) -> tuple[Scene, list[list[Observation]], list[lis
         o = f.observation
         views.append(list(o) if isinstance(o, ObservationGroup) else [o])
         # The target sees what the mappers may integrate: every mapper drops depth beyond max_range.
-        clean.append([(K, T, np.where(d <= max_range, d, 0.0).astype(np.float32)) for K, T, d, _ in f.clean])
+        clean.append([(K, T, within_range(d, max_range).astype(np.float32)) for K, T, d, _ in f.clean])
     return scene, views, clean
 
 

@@ -20,7 +20,7 @@ from gem_occ_ros.eval.metrics import progress_auc, query_grid
 from gem_occ_ros.labels import STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import MapSource, Observation, ObservationGroup
 
-__all__ = ["DEFAULT_CHECKPOINTS", "OnlineEvaluator", "OnlineScores", "checkpoint_steps", "step_views"]
+__all__ = ["DEFAULT_CHECKPOINTS", "OnlineEvaluator", "OnlineScores", "checkpoint_steps", "step_views", "within_range"]
 
 DEFAULT_CHECKPOINTS = 10
 """Checkpoints of a sequence (regular points of the progress curve; the revisit windows between them)."""
@@ -41,11 +41,16 @@ def step_views(step: Observation | ObservationGroup, *, max_range: float | None 
     for o in group:
         if o.depth is None:
             continue
-        depth = np.asarray(o.depth)
-        if max_range is not None:
-            depth = np.where(depth <= max_range, depth, 0.0).astype(depth.dtype)
-        views.append((o.K, o.T_world_cam, depth))
+        views.append((o.K, o.T_world_cam, within_range(o.depth, max_range)))
     return views
+
+
+def within_range(depth: np.ndarray, max_range: float | None) -> np.ndarray:
+    """``depth`` with every value beyond ``max_range`` (m) set to 0, not seen; unchanged when it is None."""
+    depth = np.asarray(depth)
+    if max_range is None:
+        return depth
+    return np.where(depth <= max_range, depth, 0.0).astype(depth.dtype)
 
 
 def checkpoint_steps(steps: int, checkpoints: int = DEFAULT_CHECKPOINTS) -> list[int]:
