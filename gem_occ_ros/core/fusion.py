@@ -48,6 +48,9 @@ class FuseStats:
     inserted: int = 0
 
 
+_MATCH_BLOCK = 256  # evidences per parallel task; neighbouring pixels mostly search the same hash cells
+
+
 @nb.njit(cache=True, parallel=True)
 def _match(
     ev_mu: np.ndarray, mu: np.ndarray, prec: np.ndarray, keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray,
@@ -56,32 +59,45 @@ def _match(
     m = ev_mu.shape[0]
     target = np.full(m, -1, dtype=np.int64)
     r_cells = math.sqrt(radius2) * inv_cell
-    for i in nb.prange(m):
-        x, y, z = ev_mu[i, 0], ev_mu[i, 1], ev_mu[i, 2]
-        # Only those of the 2x2x2 nearest cells that come within the radius (about half of them).
-        x0, x1 = near_pair(x * inv_cell, r_cells)
-        y0, y1 = near_pair(y * inv_cell, r_cells)
-        z0, z1 = near_pair(z * inv_cell, r_cells)
-        best = -1
-        bestd = tau_m
-        for cx in range(x0, x1 + 1):
-            for cy in range(y0, y1 + 1):
-                for cz in range(z0, z1 + 1):
-                    s = find_slot(keys, cell_key(cx, cy, cz))
-                    if s < 0:
-                        continue
-                    g = heads[s]
-                    while g >= 0:
-                        ex = x - mu[g, 0]
-                        ey = y - mu[g, 1]
-                        ez = z - mu[g, 2]
-                        if ex * ex + ey * ey + ez * ez <= radius2:
-                            d = quad6(prec[g], ex, ey, ez)
-                            if d < bestd or (d == bestd and best >= 0 and g < best):
-                                bestd = d
-                                best = g
-                        g = nxt[g]
-        target[i] = best
+    n_blocks = (m + _MATCH_BLOCK - 1) // _MATCH_BLOCK
+    for b in nb.prange(n_blocks):
+        # Evidence comes in pixel order, so consecutive evidences usually search the same cells: their
+        # hash slots are looked up once per change of the cell range, not once per evidence.
+        slots = np.empty(8, dtype=np.int64)
+        n_slots = 0
+        prev = (1 << 40, 0, 0, 0, 0, 0)
+        for i in range(b * _MATCH_BLOCK, min(m, (b + 1) * _MATCH_BLOCK)):
+            x, y, z = ev_mu[i, 0], ev_mu[i, 1], ev_mu[i, 2]
+            # Only those of the 2x2x2 nearest cells that come within the radius (about half of them).
+            x0, x1 = near_pair(x * inv_cell, r_cells)
+            y0, y1 = near_pair(y * inv_cell, r_cells)
+            z0, z1 = near_pair(z * inv_cell, r_cells)
+            rng = (x0, x1, y0, y1, z0, z1)
+            if rng != prev:
+                prev = rng
+                n_slots = 0
+                for cx in range(x0, x1 + 1):
+                    for cy in range(y0, y1 + 1):
+                        for cz in range(z0, z1 + 1):
+                            s = find_slot(keys, cell_key(cx, cy, cz))
+                            if s >= 0:
+                                slots[n_slots] = s
+                                n_slots += 1
+            best = -1
+            bestd = tau_m
+            for k in range(n_slots):
+                g = heads[slots[k]]
+                while g >= 0:
+                    ex = x - mu[g, 0]
+                    ey = y - mu[g, 1]
+                    ez = z - mu[g, 2]
+                    if ex * ex + ey * ey + ez * ez <= radius2:
+                        d = quad6(prec[g], ex, ey, ez)
+                        if d < bestd or (d == bestd and best >= 0 and g < best):
+                            bestd = d
+                            best = g
+                    g = nxt[g]
+            target[i] = best
     return target
 
 
