@@ -151,6 +151,14 @@ class NodeConfig(ConfigSection):
         min=0.1,
         max=3600.0,
     )
+    read_view_hold: float = param(
+        2.0,
+        "For this many seconds after a read of the map (a service query, a published output), every integrated frame "
+        "leaves a copy of the map for the readers: they answer the map after the last complete frame at once "
+        "instead of waiting for the frame in flight; 0 = no copies (readers wait for the frame in flight)",
+        min=0.0,
+        max=3600.0,
+    )
     autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
     autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
     autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")

@@ -1,8 +1,13 @@
 """``gem-occ bench node``: end-to-end rate of ``gem_occ_node`` over real DDS on this host.
 
 Starts the node as a subprocess, publishes RGB-D frames (image, camera_info, depth, pose) of the analytic
-box room at a fixed rate, queries the map while it integrates, and reports frames integrated per second,
-the drop rate and the query latency under load, as a table and as JSON.
+box room at a fixed rate, queries the map while it integrates and again once it is idle, and reports frames
+integrated per second, the drop rate, where a frame's time goes (conversion, queue, integrate stages, the
+worker off the CPU) and the query latency while integrating and idle, as a table and as JSON.
+
+A query's latency is the service round trip (request serialization, DDS, rclpy's deserialization of the
+points, the node's handler, the response back): the request is built once, as a caller with a fixed set of
+probe points does; building it (2,000 geometry_msgs/Point objects) is reported on its own.
 """
 
 from __future__ import annotations
@@ -36,8 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--queue-size", type=int, default=None, help="override node.queue_size")
     parser.add_argument("--policy", choices=("drop_oldest", "keep_latest"), default=None, help="node.queue_policy")
     parser.add_argument("--semantic", action="store_true", help="also publish the semantic label image")
-    parser.add_argument("--query-points", type=int, default=1000, help="points per query under load")
-    parser.add_argument("--query-period", type=float, default=0.5, help="seconds between queries")
+    parser.add_argument("--query-points", type=int, default=2000, help="points per query, default 2000")
+    parser.add_argument("--query-period", type=float, default=0.5, help="seconds between queries while integrating")
+    parser.add_argument("--idle-queries", type=int, default=40, help="queries once the node is idle, default 40")
+    parser.add_argument(
+        "--read-view-hold", type=float, default=None, help="override node.read_view_hold (0 = readers wait)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON here")
     parser.add_argument("--log", type=Path, default=None, help="keep the node's log here")
 
@@ -61,6 +70,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         cfg.node.queue_size = args.queue_size
     if args.policy is not None:
         cfg.node.queue_policy = args.policy
+    if args.read_view_hold is not None:
+        cfg.node.read_view_hold = args.read_view_hold
     cfg.node.diagnostics_period = 0.5
     room = BoxRoom(width=args.width, height=args.height)
     n_distinct = 60
@@ -93,16 +104,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             latencies: list[float] = []
             failures = 0
             stop = threading.Event()
+            t0 = time.perf_counter()
+            request = client.points_request(query_pts)
+            build_ms = 1e3 * (time.perf_counter() - t0)
+
+            def timed_query() -> tuple[float, bool]:
+                t0 = time.perf_counter()
+                try:
+                    ok = bool(client.query(request).success)
+                except AssertionError:
+                    ok = False
+                return time.perf_counter() - t0, ok
 
             def query_loop() -> None:
                 nonlocal failures
                 while not stop.wait(args.query_period):
-                    t0 = time.perf_counter()
-                    try:
-                        ok = client.query_points(query_pts).success
-                    except AssertionError:
-                        ok = False
-                    latencies.append(time.perf_counter() - t0)
+                    dt, ok = timed_query()
+                    latencies.append(dt)
                     failures += not ok
 
             base_integrated = client.diag("integrated")
@@ -121,7 +139,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             integrated_window = client.diag("integrated") - base_integrated
             stop.set()
             qt.join(timeout=30.0)
+            d_load = dict(client.diagnostics)  # the handler's parts of the last queries while integrating
             client.wait_for(lambda: client.diag("queue_length") == 0, 60.0, what="the queue to drain")
+            time.sleep(0.6)
+            idle: list[float] = []
+            for _ in range(args.idle_queries):
+                dt, ok = timed_query()
+                idle.append(dt)
+                failures += not ok
+                time.sleep(0.02)
             time.sleep(0.6)
             d = dict(client.diagnostics)
         finally:
@@ -139,6 +165,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     received, synced = num("received.camera/image"), num("frames_synced")
     integrated, dropped = num("integrated"), num("dropped")
     lat = np.array(latencies) * 1e3 if latencies else np.zeros(1)
+    idle_lat = np.array(idle) * 1e3 if idle else np.zeros(1)
+
+    def family(src: dict[str, str], prefix: str) -> dict[str, float]:
+        return {k.split(".", 1)[1]: float(v) for k, v in src.items() if k.startswith(prefix + ".")}
+
     drops = {k.split(".", 1)[1]: int(float(v)) for k, v in d.items() if k.startswith("dropped.")}
     return {
         "resolution": f"{args.width}x{args.height}",
@@ -154,9 +185,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "lost_in_transport": int(published - received),
         "integrate_ms_mean": num("integrate_ms_mean"),
         "integrate_ms_max": num("integrate_ms_max"),
-        "integrate_ms_by_stage": {
-            k.split(".", 1)[1]: float(v) for k, v in d.items() if k.startswith("integrate_ms_mean.")
-        },
+        "integrate_ms_by_stage": family(d, "integrate_ms_mean"),
+        "frame_ms": family(d, "frame_ms_mean"),
         "publish_ms": {k.split(".", 1)[1]: float(v) for k, v in d.items() if k.startswith("publish_ms.")},
         "queries": len(latencies),
         "query_failures": failures,
@@ -164,11 +194,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "query_ms_p50": float(np.percentile(lat, 50)),
         "query_ms_p95": float(np.percentile(lat, 95)),
         "query_ms_max": float(lat.max()),
+        "query_parts_ms_integrating": family(d_load, "query_ms_mean"),
+        "idle_queries": len(idle),
+        "idle_query_ms_p50": float(np.percentile(idle_lat, 50)),
+        "idle_query_ms_p95": float(np.percentile(idle_lat, 95)),
+        "query_parts_ms_idle": family(d, "query_ms_mean"),
+        "query_request_build_ms": build_ms,
+        "reads_from_view": int(num("reads.from_view")),
+        "reads_from_map": int(num("reads.from_map")),
+        "read_wait_ms_max": num("reads.wait_ms_max"),
+        "read_view_hold": cfg.node.read_view_hold,
         "gaussians": int(num("gaussians")),
         "memory_mb": num("memory_mb"),
         "queue_size": cfg.node.queue_size,
         "queue_policy": cfg.node.queue_policy,
     }
+
+
+def _parts(parts: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.1f}" for k, v in parts.items()) or "n/a"
 
 
 def _table(r: dict[str, Any]) -> str:
@@ -183,10 +227,23 @@ def _table(r: dict[str, Any]) -> str:
             "  by stage (ms, mean)",
             ", ".join(f"{k} {v:.1f}" for k, v in r["integrate_ms_by_stage"].items() if k != "total") or "n/a",
         ),
+        ("  outside integrate (ms, mean)", ", ".join(f"{k} {v:.1f}" for k, v in r["frame_ms"].items()) or "n/a"),
         ("last publish (ms)", ", ".join(f"{k} {v:.0f}" for k, v in r["publish_ms"].items()) or "n/a"),
         (
-            f"query {r['query_points']} pts ms p50/p95/max",
-            f"{r['query_ms_p50']:.1f} / {r['query_ms_p95']:.1f} / {r['query_ms_max']:.1f} ({r['queries']} queries)",
+            f"query {r['query_points']} pts integrating p50/p95/max",
+            f"{r['query_ms_p50']:.1f} / {r['query_ms_p95']:.1f} / {r['query_ms_max']:.1f} ms ({r['queries']} queries)",
+        ),
+        ("  in the handler (ms, mean)", _parts(r["query_parts_ms_integrating"])),
+        (
+            f"query {r['query_points']} pts idle p50/p95",
+            f"{r['idle_query_ms_p50']:.1f} / {r['idle_query_ms_p95']:.1f} ms ({r['idle_queries']} queries)",
+        ),
+        ("  in the handler (ms, mean)", _parts(r["query_parts_ms_idle"])),
+        ("  request build, once (ms)", f"{r['query_request_build_ms']:.1f}"),
+        (
+            "reads from view / map",
+            f"{r['reads_from_view']} / {r['reads_from_map']} (longest wait for the map {r['read_wait_ms_max']:.0f} ms; "
+            f"node.read_view_hold {r['read_view_hold']:g} s)",
         ),
         ("Gaussians / MB", f"{r['gaussians']} / {r['memory_mb']:.1f}"),
         ("queue", f"{r['queue_size']} ({r['queue_policy']})"),

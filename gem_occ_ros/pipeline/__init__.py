@@ -88,6 +88,7 @@ class MappingPipeline:
             mapper=mapper if mapper is not None else _make_mapper(config),
             tf=self.tf,
             tf_lock=self._counters.lock,
+            clock=clock,
         )
         self.map_lock: threading.RLock = self._map.lock
         """Held while the map changes or is read: queries never see a half-integrated frame."""
@@ -303,6 +304,8 @@ class MappingPipeline:
         with c.lock:
             lat = list(c.latencies)
             stages = list(c.stage_ms)
+            frame_parts = {"convert": list(c.convert_ms)}
+            frame_parts |= {k: [f[k] for f in c.frame_ms] for k in ("queued", "worker_off_cpu")}
             return PipelineStats(
                 received=dict(c.received),
                 frames_synced=c.frames_synced,
@@ -319,4 +322,6 @@ class MappingPipeline:
                 memory_mb=mb,
                 map_version=self._map.version,
                 stage_ms={k: sum(st.get(k, 0.0) for st in stages) / len(stages) for k in sorted(set().union(*stages))},
+                frame_ms={k: float(np.mean(v)) for k, v in frame_parts.items() if v},
+                reads=self._map.read_counts(),
             )

@@ -14,6 +14,7 @@ used is dropped and counted by reason (:data:`gem_occ_ros.pipeline.stats.DROP_RE
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any, TypeAlias
 
@@ -352,6 +353,7 @@ class Ingest:
     def _enqueue_groups(self, groups: list[SyncedGroup]) -> None:
         for g in groups:
             built: list[tuple[CameraFrame, Observation]] = []
+            t0 = time.perf_counter()
             for f in g.frames:
                 at = f"{f.camera} at {f.stamp_ns / NS_PER_S:.6f} s"
                 try:
@@ -367,6 +369,7 @@ class Ingest:
                     self._counters.drop("bad_message", f"{at}: {type(exc).__name__}: {exc}")
             if not built:
                 continue
+            self._counters.convert_ms.append(1e3 * (time.perf_counter() - t0))
             obs = [o for _, o in built]
             for f, o in built:
                 self._previous[f.camera] = (f.stamp_ns, o.T_world_cam[:3, 3].copy())

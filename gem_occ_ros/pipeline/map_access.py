@@ -8,7 +8,8 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
     from gem_occ_ros.core.steps import IntegrateStats
     from gem_occ_ros.mapper import Mapper
 
-__all__ = ["Box", "MapAccess", "SubmapGraph"]
+__all__ = ["Box", "MapAccess", "ReadCounts", "SubmapGraph"]
 
 Box = tuple[np.ndarray, np.ndarray]
 """(min, max) corners (3,) float64 of an axis-aligned box in the map frame."""
@@ -65,23 +66,62 @@ def _crop(lo: np.ndarray, hi: np.ndarray, centre: np.ndarray | None, ratio: floa
     return lo, hi
 
 
+@dataclass(frozen=True)
+class ReadCounts:
+    """How the map's readers were served since the MapAccess was made.
+
+    Attributes:
+        from_view: Reads answered by the read view of the last complete frame (no wait for the frame in flight).
+        from_map: Reads answered by the map itself, under its lock.
+        wait_ms_max: The longest a read of the map itself waited for the lock (ms).
+        views: Read views taken.
+    """
+
+    from_view: int
+    from_map: int
+    wait_ms_max: float
+    views: int
+
+
 class MapAccess:
     """The Mapper and :attr:`lock`, held while the map changes or is read: queries never see a half-integrated
     frame.
+
+    Readers (queries, the published outputs) answer from a *read view* when there is a current one: a copy of
+    the map taken under the lock at the end of a frame (``Mapper.read_view``), current until the next frame
+    completes. A read during the frame in flight therefore answers the map after the last complete frame at
+    once, never a half-integrated one and without waiting. Views are taken only while someone reads: at the end
+    of each frame that completes within ``node.read_view_hold`` seconds of a read (the cost, ``read_view`` in the
+    frame's stages, grows with the map). Without a current view a read takes the lock and waits for the frame
+    in flight.
 
     Args:
         config: The whole configuration (map_frame, pose_source and the ``node`` section are used here).
         mapper: The map.
         tf: The TF buffer that points in other frames are transformed with, read under ``tf_lock``.
         tf_lock: The lock of the TF buffer (the pipeline's input lock).
+        clock: Monotonic seconds (the ``node.read_view_hold`` window).
     """
 
-    def __init__(self, config: MapperConfig, *, mapper: Mapper, tf: TransformBuffer, tf_lock: threading.RLock) -> None:
+    def __init__(
+        self,
+        config: MapperConfig,
+        *,
+        mapper: Mapper,
+        tf: TransformBuffer,
+        tf_lock: threading.RLock,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.config = config
         self.lock = threading.RLock()
         self._mapper = mapper
         self._tf, self._tf_lock = tf, tf_lock
         self._version = 0
+        self._clock = clock
+        self._view: tuple[int, Mapper] | None = None  # (version it copies, the copy); replaced whole, never mutated
+        self._read_at = -math.inf  # monotonic time of the last read that asked for views
+        self._reads_view = self._reads_map = self._views = 0
+        self._wait_max = 0.0
 
     # ------------------------------------------------------------------ the map itself
     @property
@@ -100,6 +140,47 @@ class MapAccess:
         """Increments whenever the map changes."""
         return self._version
 
+    @contextlib.contextmanager
+    def reading(self, *, want_view: bool = True) -> Iterator[Mapper]:
+        """``with access.reading() as m:`` — the map after the last complete frame, to read only.
+
+        The current read view when there is one (no wait), else the Mapper under :attr:`lock` (waiting for the
+        frame in flight).
+
+        Args:
+            want_view: Count this read as one that asks the next frames for views (``node.read_view_hold``);
+                False for bookkeeping reads (the map's size for /diagnostics).
+        """
+        if want_view:
+            self._read_at = self._clock()
+        view = self._view
+        if view is not None and view[0] == self._version:
+            self._reads_view += 1
+            yield view[1]
+            return
+        t0 = time.perf_counter()
+        with self.lock:
+            self._wait_max = max(self._wait_max, 1e3 * (time.perf_counter() - t0))
+            self._reads_map += 1
+            yield self._mapper
+
+    def read_counts(self) -> ReadCounts:
+        """How the readers were served so far."""
+        return ReadCounts(
+            from_view=self._reads_view, from_map=self._reads_map, wait_ms_max=self._wait_max, views=self._views
+        )
+
+    def _update_view(self, stats: IntegrateStats) -> None:
+        """Under the lock, after a frame: a new read view when a read came within ``node.read_view_hold`` s."""
+        hold = self.config.node.read_view_hold
+        if hold > 0 and self._clock() - self._read_at <= hold:
+            t0 = time.perf_counter()
+            self._view = (self._version, self._mapper.read_view())
+            self._views += 1
+            stats.ms["read_view"] = 1e3 * (time.perf_counter() - t0)
+        else:
+            self._view = None  # readers use the map itself; the memory of an old copy is given back
+
     def integrate(self, item: Observation | ObservationGroup) -> IntegrateStats:
         """Integrate one frame (errors propagate; the map is unchanged on a bad observation).
 
@@ -114,14 +195,15 @@ class MapAccess:
             t2 = time.perf_counter()
             stats = self._mapper.integrate_evidence(evidences)
             self._version += 1
+            self._update_view(stats)
         stats.ms["predictor"], stats.ms["wait_map"] = 1e3 * (t1 - t0), 1e3 * (t2 - t1)
-        stats.ms["total"] = stats.ms.get("total", 0.0) + stats.ms["predictor"]
+        stats.ms["total"] = stats.ms.get("total", 0.0) + stats.ms["predictor"] + stats.ms.get("read_view", 0.0)
         return stats
 
     def size(self) -> tuple[int, float]:
         """(Gaussians, memory in MB) of the map."""
-        with self.lock:
-            return self._mapper.num_gaussians, self._mapper.memory_bytes() / 1e6
+        with self.reading(want_view=False) as m:
+            return m.num_gaussians, m.memory_bytes() / 1e6
 
     def save(self, path: str | Path) -> None:
         """Save the map (consistent: no integrate runs while writing)."""
@@ -137,12 +219,14 @@ class MapAccess:
         with self.lock:
             self._mapper = new
             self._version += 1
+            self._view = None
 
     def reset(self) -> None:
         """Empty the map."""
         with self.lock:
             self._mapper.reset()
             self._version += 1
+            self._view = None
 
     # ------------------------------------------------------------------ queries
     def transform_to_map(self, points: np.ndarray, frame_id: str, stamp_ns: int = 0) -> np.ndarray:
@@ -170,8 +254,8 @@ class MapAccess:
         """Occupancy at (N, 3) points given in ``frame_id`` (empty = map frame)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         pts = self.transform_to_map(pts, frame_id, stamp_ns)
-        with self.lock:
-            return self._mapper.query(pts)
+        with self.reading() as m:
+            return m.query(pts)
 
     def query_box(
         self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, frame_id: str = "", stamp_ns: int = 0
@@ -182,10 +266,8 @@ class MapAccess:
         """
         frame_id = frame_id.lstrip("/")
         if frame_id in ("", self.config.map_frame):
-            with self.lock:
-                shape, res = self._mapper.query_box(
-                    np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution
-                )
+            with self.reading() as m:
+                shape, res = m.query_box(np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution)
             return (int(shape[0]), int(shape[1]), int(shape[2])), res
         # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
         from gem_occ_ros.core.query import box_centres, box_shape
@@ -213,8 +295,8 @@ class MapAccess:
     # ------------------------------------------------------------------ outputs
     def bounds(self) -> Box | None:
         """(min, max) corners of the map, or None while it is empty."""
-        with self.lock:
-            b = self._mapper.bounds()
+        with self.reading() as m:
+            b = m.bounds()
         if b is None:
             return None
         lo, hi = (np.asarray(v, dtype=np.float64).reshape(3) for v in b)
@@ -298,9 +380,9 @@ class MapAccess:
             return None
         lo, hi = box
         nc = self.config.node
-        with self.lock:
+        with self.reading() as m:
             return project_band(
-                self._mapper,
+                m,
                 lo_xy=lo[:2],
                 hi_xy=hi[:2],
                 min_z=nc.grid_min_z,
@@ -326,8 +408,8 @@ class MapAccess:
             return _no_voxels()
         lo, hi = box
         res = self.config.node.publish_resolution
-        with self.lock:
-            mu = self._mapper.centres_in_box(lo, hi)
+        with self.reading() as m:
+            mu = m.centres_in_box(lo, hi)
         # Occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so only the cells of the Gaussian
         # centres in the scope are queried, not the dense box (1e4 points instead of 1e6 cells).
         keys = _unique_cells(np.floor((mu - lo) / res).astype(np.int64))
@@ -340,9 +422,9 @@ class MapAccess:
 
     def submap_graph(self, stamp_ns: int = 0) -> SubmapGraph:
         """The building graph; without room submaps, one submap spanning the map (updated at ``stamp_ns``)."""
-        with self.lock:
-            graph = self._mapper.submap_graph()
-            n = self._mapper.num_gaussians
+        with self.reading() as m:
+            graph = m.submap_graph()
+            n = m.num_gaussians
         if graph is not None and graph.nodes:
             return list(graph.nodes), list(graph.edges), int(graph.active_submap)
         b = self.bounds()

@@ -8,6 +8,8 @@ from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from gem_occ_ros.pipeline.map_access import ReadCounts
+
 __all__ = ["DROP_REASONS", "Counters", "PipelineStats", "RateLimitedLog"]
 
 DROP_REASONS: dict[str, str] = {
@@ -82,6 +84,11 @@ class PipelineStats:
         num_gaussians: Gaussians in the map.
         memory_mb: Map memory (MB).
         map_version: Increments on every change of the map (integrate, reset, load).
+        frame_ms: Mean time (ms) of a frame's path outside its integrate, over recent frames: ``convert`` (its
+            messages to an Observation, in the input callback), ``queued`` (waiting for the worker) and
+            ``worker_off_cpu`` (the part of the integrate the worker thread was not running: waiting for the
+            GIL, for a core, or for numba's other threads).
+        reads: How the map's readers were served (:class:`~gem_occ_ros.pipeline.map_access.ReadCounts`), or None.
     """
 
     received: dict[str, int]
@@ -99,6 +106,8 @@ class PipelineStats:
     memory_mb: float
     map_version: int
     stage_ms: dict[str, float] = field(default_factory=dict)
+    frame_ms: dict[str, float] = field(default_factory=dict)
+    reads: ReadCounts | None = None
 
     @property
     def dropped(self) -> int:
@@ -122,6 +131,8 @@ class Counters:
         self.integrated = 0
         self.latencies: deque[float] = deque(maxlen=100)
         self.stage_ms: deque[dict[str, float]] = deque(maxlen=100)  # IntegrateStats.ms of the same frames
+        self.frame_ms: deque[dict[str, float]] = deque(maxlen=100)  # the frame's path outside the integrate
+        self.convert_ms: deque[float] = deque(maxlen=100)  # messages to an Observation (ingest), per frame
 
     def drop(self, reason: str, detail: str, n: int = 1) -> None:
         """Count ``n`` frames dropped for ``reason`` and warn; the caller holds :attr:`lock`."""

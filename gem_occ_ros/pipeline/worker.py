@@ -38,7 +38,7 @@ class FrameQueue:
         self._counters = counters
         self._map = map_access
         self._ready = threading.Condition(counters.lock)
-        self._queue: deque[Observation | ObservationGroup] = deque()
+        self._queue: deque[tuple[Observation | ObservationGroup, float]] = deque()  # (frame, perf_counter at push)
         self._busy = False
 
     def __len__(self) -> int:
@@ -55,15 +55,15 @@ class FrameQueue:
         if not self._realtime:
             # Back-pressure: integrate inline rather than drop, so replay is complete and deterministic.
             while len(self._queue) >= nc.queue_size:
-                self._integrate(self._queue.popleft())
+                self._integrate(*self._queue.popleft())
         elif nc.queue_policy == "keep_latest" and self._queue:
             n = len(self._queue)
             self._queue.clear()
             self._counters.drop("superseded", f"the worker is busy; {n} waiting frame(s) replaced by a newer one", n)
         elif len(self._queue) >= nc.queue_size:
-            old = self._queue.popleft()
+            old, _ = self._queue.popleft()
             self._counters.drop("queue_full", f"the worker is behind; dropped the frame at {old.stamp:.6f} s")
-        self._queue.append(item)
+        self._queue.append((item, time.perf_counter()))
         self._ready.notify()
 
     def process_next(self, timeout: float | None = 0.0) -> bool:
@@ -77,10 +77,10 @@ class FrameQueue:
                 self._ready.wait(timeout)
             if not self._queue:
                 return False
-            item = self._queue.popleft()
+            item, pushed = self._queue.popleft()
             self._busy = True
         try:
-            self._integrate(item)
+            self._integrate(item, pushed)
         finally:
             with self._counters.lock:
                 self._busy = False
@@ -100,9 +100,10 @@ class FrameQueue:
                 self._counters.drop(reason, "frames still queued", n)
             return n
 
-    def _integrate(self, item: Observation | ObservationGroup) -> None:
+    def _integrate(self, item: Observation | ObservationGroup, pushed: float) -> None:
         c = self._counters
         t0 = time.perf_counter()
+        cpu0 = time.thread_time()
         try:
             stats = self._map.integrate(item)
         except GemOccError as exc:
@@ -116,7 +117,11 @@ class FrameQueue:
                 c.drop("integrate_error", f"frame at {item.stamp:.6f} s: {type(exc).__name__}: {exc}")
             return
         dt = time.perf_counter() - t0
+        cpu = time.thread_time() - cpu0
         with c.lock:
             c.integrated += 1
             c.latencies.append(dt)
             c.stage_ms.append(dict(stats.ms))
+            # Beside the stages: how long the frame waited in the queue, and how much of its integrate the
+            # worker thread itself was off the CPU (waiting for the GIL, a core, or numba's other threads).
+            c.frame_ms.append({"queued": 1e3 * (t0 - pushed), "worker_off_cpu": 1e3 * max(0.0, dt - cpu)})

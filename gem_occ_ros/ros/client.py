@@ -208,16 +208,25 @@ class GemOccClient:
             time.sleep(0.005)
         return future.result()
 
-    def query_points(
-        self, points: np.ndarray, *, frame_id: str = "", stamp: float | None = None
-    ) -> QueryOccupancy.Response:
-        """query_occupancy with explicit points."""
+    @staticmethod
+    def points_request(points: np.ndarray, *, frame_id: str = "", stamp: float | None = None) -> QueryOccupancy.Request:
+        """A query_occupancy request for explicit points (build once, call with :meth:`query` many times)."""
         req = QueryOccupancy.Request()
         req.header.frame_id = frame_id
         if stamp is not None:
             req.header.stamp = ma.sec_to_stamp(stamp)
-        req.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(points, float)]
-        return self.call(self.query_client, req)
+        req.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(points, float).reshape(-1, 3).tolist()]
+        return req
+
+    def query(self, request: QueryOccupancy.Request) -> QueryOccupancy.Response:
+        """Call query_occupancy with a request built beforehand."""
+        return self.call(self.query_client, request)
+
+    def query_points(
+        self, points: np.ndarray, *, frame_id: str = "", stamp: float | None = None
+    ) -> QueryOccupancy.Response:
+        """query_occupancy with explicit points."""
+        return self.query(self.points_request(points, frame_id=frame_id, stamp=stamp))
 
     def query_box(
         self,

@@ -75,6 +75,15 @@ class DiagnosticsReporter:
             _kv("map_version", stats.map_version),
         ]
         values += [_kv(f"integrate_ms_mean.{k}", v) for k, v in stats.stage_ms.items()]
+        values += [_kv(f"frame_ms_mean.{k}", v) for k, v in stats.frame_ms.items()]
+        if stats.reads is not None:
+            r = stats.reads
+            values += [
+                _kv("reads.from_view", r.from_view),
+                _kv("reads.from_map", r.from_map),
+                _kv("reads.wait_ms_max", r.wait_ms_max),
+                _kv("read_views", r.views),
+            ]
         values += [_kv(f"dropped.{k}", v) for k, v in sorted(stats.drops.items())]
         for key, n in sorted(stats.received.items()):
             values.append(_kv(f"rate_hz.{key}", rate(n, prev.received.get(key, 0) if prev else 0)))

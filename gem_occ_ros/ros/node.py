@@ -330,6 +330,7 @@ class GemOccNode(Node):
             "queries_busy.line_full": gate.refused_full,
             "queries_busy.wait_timeout": gate.refused_timeout,
             "query_wait_ms_max": 1e3 * gate.max_wait_s,
+            **{f"query_ms_mean.{k}": v for k, v in self.map_services.query_parts_mean().items()},
             **{f"publish_ms.{k}": v for k, v in self._publish_ms.items()},
         }
         stats = self.pipeline.stats()

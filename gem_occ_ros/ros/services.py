@@ -10,8 +10,10 @@ or the map it holds, down.
 from __future__ import annotations
 
 import array
+import operator
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,6 +33,8 @@ if TYPE_CHECKING:
     from std_srvs.srv import Trigger
 
 __all__ = ["MapServices", "resolve_map_path", "service_callback"]
+
+_XYZ = operator.attrgetter("x", "y", "z")
 
 
 def _describe(exc: BaseException) -> str:
@@ -118,6 +122,10 @@ class MapServices:
         self.gate = gate
         self.log = logger
         self.query_latencies: list[float] = []
+        self.query_parts: deque[dict[str, float]] = deque(maxlen=20)
+        """Per recent answered query (the last 20), ms of its parts: ``convert`` (request points to numpy),
+        ``wait`` (its turn in the line), ``map`` (the map's answer, a wait for the frame in flight included when
+        there is no read view), ``fill`` (the response arrays). rclpy's (de)serialization is outside the handler."""
 
     # ------------------------------------------------------------------ query
     def query(self, req: QueryOccupancy.Request, res: QueryOccupancy.Response) -> QueryOccupancy.Response:
@@ -138,13 +146,16 @@ class MapServices:
         frame = str(req.header.frame_id)
         stamp = ma.stamp_to_ns(req.header.stamp)
         n = len(req.points)
+        t0 = time.perf_counter()
         if n:
             if n > self.max_query_cells:
                 raise InputError(f"{n} points exceed the limit of {self.max_query_cells} (node.max_query_cells)")
-            pts = np.array([(p.x, p.y, p.z) for p in req.points], dtype=np.float64)
+            pts = np.array(list(map(_XYZ, req.points)), dtype=np.float64).reshape(-1, 3)
             if not np.all(np.isfinite(pts)):
                 raise InputError("points: contain NaN or inf")
+            t1 = time.perf_counter()
             with self.gate.turn():
+                t2 = time.perf_counter()
                 r = self.pipeline.query(pts, frame_id=frame, stamp_ns=stamp)
             res.grid_shape = np.zeros(3, dtype=np.uint32)
             res.message = f"{n} points"
@@ -160,12 +171,26 @@ class MapServices:
                     f"box of {_count(cells)} cells at {resolution} m exceeds the limit of {self.max_query_cells} "
                     "(node.max_query_cells): use a coarser resolution or a smaller box"
                 )
+            t1 = time.perf_counter()
             with self.gate.turn():
+                t2 = time.perf_counter()
                 shape, r = self.pipeline.query_box(lo, hi, resolution, frame_id=frame, stamp_ns=stamp)
             res.grid_shape = np.asarray(shape, dtype=np.uint32)
             res.message = f"box {shape[0]}x{shape[1]}x{shape[2]} at {resolution:g} m"
+        t3 = time.perf_counter()
         res.state, res.label = _u8(r.state), _u8(r.label)
         res.p_occ, res.label_prob = _f32(r.p_occ), _f32(r.label_prob)
+        t4 = time.perf_counter()
+        self.query_parts.append(
+            {"convert": 1e3 * (t1 - t0), "wait": 1e3 * (t2 - t1), "map": 1e3 * (t3 - t2), "fill": 1e3 * (t4 - t3)}
+        )
+
+    def query_parts_mean(self) -> dict[str, float]:
+        """Mean ms of each part of the recent answered queries (see :attr:`query_parts`); empty before any."""
+        parts = list(self.query_parts)
+        if not parts:
+            return {}
+        return {k: sum(p[k] for p in parts) / len(parts) for k in parts[0]}
 
     # -------------------------------------------------------------- save/load
     def save_to(self, full: Path) -> None:
