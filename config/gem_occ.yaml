@@ -83,6 +83,8 @@ gem_occ:
       budget_policy: offload       # offload | coarsen
       offload_dir: ""              # empty = a temporary folder
       query_margin: 0.15           # m: queries visit submaps whose bounds + margin contain them
+      lod_voxel: 0.2               # m: level-of-detail summary voxel of inactive submaps (0 = none)
+      lod_queries: true            # box queries at resolution >= lod_voxel read inactive submaps from it
     node:
       queue_size: 4                # frames waiting for the worker
       queue_policy: drop_oldest    # drop_oldest | keep_latest

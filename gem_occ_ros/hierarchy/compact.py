@@ -200,6 +200,17 @@ class CompactGaussians:
         mu = self._load()["mu"]
         return mu.astype(np.float64) * MU_STEP + self.anchor if self.float16 else mu.astype(np.float64)
 
+    def centre_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(3,) float64 min and max corners of the centres (from the stored arrays: nothing decoded), None
+        when empty."""
+        if self.n == 0:
+            return None
+        mu = self._load()["mu"]
+        lo, hi = mu.min(axis=0).astype(np.float64), mu.max(axis=0).astype(np.float64)
+        if self.float16:
+            return lo * MU_STEP + self.anchor, hi * MU_STEP + self.anchor
+        return lo, hi
+
     def logodds(self) -> np.ndarray:
         return self._load()["logodds"].astype(np.float32)
 

@@ -116,6 +116,20 @@ class HierarchyConfig(ConfigSection):
         0.15, "A query visits the submaps whose bounds, grown by this (m), contain it", min=0.0, max=5.0
     )
 
+    lod_voxel: float = param(
+        0.2,
+        "Voxel (m) of the level-of-detail summary every inactive submap keeps (its exact dense answer on "
+        "samples of mapper.box_sample_resolution, at most 4 per axis, pooled to this voxel; 14 B per voxel); "
+        "0 = no summaries",
+        min=0.0,
+        max=2.0,
+    )
+    lod_queries: bool = param(
+        True,
+        "Box queries at a resolution >= lod_voxel answer inactive submaps from their summaries (the local "
+        "cache exactly); false = every box query exact (HierarchicalMemory.query_box(exact=True) per query)",
+    )
+
     def validate(self, *, prefix: str = "") -> None:
         if self.door_width <= 0:
             raise ConfigError(f"{prefix}door_width: must be positive")

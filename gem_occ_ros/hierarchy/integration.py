@@ -27,6 +27,7 @@ from gem_occ_ros.core.steps import (
     lift_observation,
 )
 from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactGaussians
 from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget
 from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment
@@ -128,6 +129,7 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
         k = s.hcfg.deactivate_per_frame
         deactivate(s, *(expired[:k] if k > 0 else expired))
     enforce_budget(s)
+    lod.refresh(s)
     ms["hierarchy"] = _lap(t)
     ms["total"] = sum(ms.values())
     st.num_gaussians = s.num_gaussians
@@ -190,6 +192,9 @@ def carve_inactive(s: HierarchyState, ids: set[int], obs: LiftedObservation) -> 
             continue
         changed += apply_free_beta(view, beta, cfg)
         sm.gaussians.update_evidence(view.logodds, view.free_count, view.rows)
+        c_lo, c_hi = column_minmax(view.mu[beta >= cfg.free_min_beta].astype(np.float64))
+        r = lod.gaussian_reach(s)
+        lod.mark(sm, c_lo - r, c_hi + r)
         s.forget_decoded(sid)
     return changed
 
@@ -217,6 +222,8 @@ def fuse_inactive(s: HierarchyState, ids: list[int], own: np.ndarray, obs: Lifte
             rows, {k: v[:n_old] for k, v in fused.items()}, {k: v[n_old:] for k, v in fused.items()}
         )
         sm.num_gaussians = sm.gaussians.n
+        f_lo, f_hi = column_minmax(scratch.mu.astype(np.float64))
+        lod.mark(sm, f_lo - lod.gaussian_reach(s), f_hi + lod.gaussian_reach(s))
         if scratch.n > n_old:
             new = scratch.subset(np.arange(n_old, scratch.n))
             b = new.bounds(sigmas=cfg.query_cutoff)

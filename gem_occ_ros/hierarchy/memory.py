@@ -20,7 +20,7 @@ import numpy as np
 from gem_occ_ros.config import MapperConfig
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.steps import IntegrateStats
-from gem_occ_ros.hierarchy import integration, persistence, queries, resegment, topology
+from gem_occ_ros.hierarchy import integration, lod, lod_query, persistence, queries, resegment, topology
 from gem_occ_ros.hierarchy.graph import BuildingGraph
 from gem_occ_ros.hierarchy.state import Event, HierarchyState
 from gem_occ_ros.memory import BoxAnswer, FlatArrays
@@ -86,6 +86,8 @@ class HierarchicalMemory:
             "explored_area_m2": area,
             "memory_bytes": mem,
             "mb_per_m2": mem / 1e6 / area if area > 0 else 0.0,
+            "lod_bytes": sum(sm.lod.memory_bytes() for sm in s.submaps.values() if sm.lod is not None),
+            "lod_refresh_ms": round(s.lod_ms, 1),
             "offloaded_submaps": sum(
                 1 for sm in s.submaps.values() if sm.gaussians is not None and sm.gaussians.offloaded
             ),
@@ -121,14 +123,23 @@ class HierarchicalMemory:
     def resegment(self) -> None:
         """Re-segment the explored space into rooms now; carry ids over, split / merge, move Gaussians."""
         resegment.resegment(self.shared)
+        lod.refresh(self.shared)
 
     # ------------------------------------------------------------------ reads
     def query(self, points: np.ndarray) -> QueryResult:
         """State, label, P_occ and label probability at (N, 3) points; visits only submaps near them."""
         return queries.query(self.shared, points)
 
-    def query_box(self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> BoxAnswer:
-        """Dense query with the contract's layout (flat index (i*ny + j)*nz + k), assembled from chunks."""
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, exact: bool = False
+    ) -> BoxAnswer:
+        """Dense query with the contract's layout (flat index (i*ny + j)*nz + k), assembled from chunks.
+
+        At a resolution >= ``hierarchy.lod_voxel`` (with ``lod_queries``) inactive submaps are read from their
+        level-of-detail summaries (``hierarchy.lod_query``) unless ``exact``; otherwise every cell is exact.
+        """
+        if lod_query.applies(self.shared, resolution, exact=exact):
+            return lod_query.query_box(self.shared, bbox_min, bbox_max, resolution)
         return queries.query_box(self.shared, bbox_min, bbox_max, resolution)
 
     def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:

@@ -19,6 +19,7 @@ from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.spatial_hash import key_bounds
 from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
@@ -41,6 +42,7 @@ def activate(s: HierarchyState, sid: int) -> None:
     sm.gaussians = None
     sm.free = None
     sm.wall_ijk = np.zeros((0, 3), np.int32)
+    lod.mark(sm)  # an active submap is answered exactly: no summary while in the cache
 
 
 def deactivate(s: HierarchyState, *ids: int) -> None:
@@ -93,6 +95,8 @@ def file_free(s: HierarchyState) -> None:
             # merge as FreeSpaceCache.extend does (counts add, masks OR).
             u, counts, masks = _union_free(u, counts, masks, sm.free.to_arrays())
         sm.free = CompactFree(u, counts, masks, voxel=s.free.voxel)
+        i_lo, i_hi = key_bounds(fa["keys"][sel])
+        lod.mark(sm, i_lo * s.free.voxel, (i_hi + 1) * s.free.voxel)
         i_lo, i_hi = key_bounds(u)
         sm.lo = np.minimum(sm.lo, i_lo * s.free.voxel)
         sm.hi = np.maximum(sm.hi, (i_hi + 1) * s.free.voxel)
@@ -131,6 +135,7 @@ def store_inactive(s: HierarchyState, sm: Submap, sub: GaussianStore) -> None:
     sm.gaussians = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
     sm.num_gaussians = sub.n
     sm.wall_ijk = s.wall_ijk(sub.mu, sub.logodds)
+    lod.mark(sm)
 
 
 def enforce_budget(s: HierarchyState) -> None:

@@ -2,7 +2,8 @@
 
 Arrays are named ``hier_c_*`` (cache store), ``hier_f_*`` (active free cache), ``hier_s<id>_*`` (an inactive
 submap's compact Gaussians and wall voxels), ``hier_sf<id>_*`` (a submap's compact free voxels) and
-``hier_region_* / hier_seg_ids / hier_owner*`` (the segmentation), so ids survive a reload.
+``hier_region_* / hier_seg_ids / hier_owner*`` (the segmentation), so ids survive a reload; ``hier_l<id>_*``
+an inactive submap's level-of-detail summary (rebuilt on load when absent or of another ``lod_voxel``).
 """
 
 from __future__ import annotations
@@ -15,11 +16,13 @@ from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.spatial_hash import unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.errors import MapFormatError
+from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import COMPACT_EXTRA, CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.segmentation import Segmentation
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
+from gem_occ_ros.hierarchy.summary import LodSummary
 from gem_occ_ros.hierarchy.topology import submap_graph
 
 __all__ = ["dump", "flat_arrays", "restore"]
@@ -27,6 +30,7 @@ __all__ = ["dump", "flat_arrays", "restore"]
 
 def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """(header, arrays) for the map file: cache, compact submaps, free cache, graph, segmentation."""
+    lod.refresh(s)
     arrays: dict[str, np.ndarray] = {f"hier_c_{k}": v for k, v in s.cache.arrays().items()}
     arrays.update({f"hier_f_{k}": v for k, v in s.free.arrays().items()})
     subs = []
@@ -47,6 +51,10 @@ def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         if sm.free is not None:
             for k, v in sm.free.to_arrays().items():
                 arrays[f"hier_sf{sid}_{k}"] = v
+        if sm.lod is not None:
+            d["lod"] = sm.lod.header()
+            for k, v in sm.lod.arrays().items():
+                arrays[f"hier_l{sid}_{k}"] = v
         subs.append(d)
     arrays["hier_region_keys"] = s.region_keys
     arrays["hier_region_ids"] = s.region_ids
@@ -86,6 +94,11 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
                 g.update({k: arrays[f"hier_s{sid}_{k}"] for k in COMPACT_EXTRA if f"hier_s{sid}_{k}" in arrays})
                 sm.gaussians = CompactGaussians(g, anchor=np.asarray(d["anchor"]), float16=bool(d["float16"]))
                 sm.wall_ijk = arrays[f"hier_s{sid}_wall"]
+                if isinstance(d.get("lod"), dict):
+                    prefix = f"hier_l{sid}_"
+                    sm.lod = LodSummary.from_file(
+                        d["lod"], {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+                    )
             if f"hier_sf{sid}_keys" in arrays:
                 sm.free = CompactFree(
                     arrays[f"hier_sf{sid}_keys"],
@@ -115,6 +128,8 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
         s.next_id = int(header["next_id"])
     except (KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
+    # Maps written without summaries (or with another lod_voxel) get them now.
+    lod.refresh(s)
 
 
 def flat_arrays(s: HierarchyState) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:

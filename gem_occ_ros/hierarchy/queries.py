@@ -35,14 +35,18 @@ from gem_occ_ros.types import QueryResult
 
 __all__ = [
     "bounds",
+    "cache_rows",
     "centres_in_box",
     "chunks",
     "decoded",
     "empty_result",
+    "free_sources",
     "iter_box",
     "query",
     "query_box",
+    "splat_sources",
     "tiles",
+    "window",
     "with_free",
 ]
 
@@ -157,19 +161,19 @@ def iter_box(
         c_lo = bmin + a * res
         c_hi = bmin + b * res
         cshape = (int(b[0] - a[0]), int(b[1] - a[1]), int(b[2] - a[2]))
-        rows = _cache_rows(s, c_lo - reach, c_hi + reach)
+        rows = cache_rows(s, c_lo - reach, c_hi + reach)
         g_m = m + widen
         subs = [sm.gaussians for sm in submaps if sm.gaussians is not None and sm.touches(c_lo, c_hi, margin=g_m)]
         frees = [sm.free for sm in submaps if sm.free is not None and sm.touches(c_lo, c_hi, margin=m)]
         with_active_free = bool(len(s.free)) and _meets(s.free_lo, s.free_hi, c_lo, c_hi)
         r = query_box_with(
-            _splat(s, rows, subs), _free_cells(s, frees, with_active_free), c_lo, cshape, res, s.cfg,
+            splat_sources(s, rows, subs), free_sources(s, frees, with_active_free), c_lo, cshape, res, s.cfg,
             n_classes=n_classes,
         )  # fmt: skip
         yield a, cshape, r
 
 
-def _splat(s: HierarchyState, rows: np.ndarray, subs: list[CompactGaussians]) -> SplatFn:
+def splat_sources(s: HierarchyState, rows: np.ndarray, subs: list[CompactGaussians]) -> SplatFn:
     """The Gaussians of one chunk, added into a box's sums: the cache's ``rows``, then each compact submap."""
 
     def splat(lo: np.ndarray, fshape: tuple[int, int, int], fres: float, sums: BoxSums) -> None:
@@ -181,7 +185,7 @@ def _splat(s: HierarchyState, rows: np.ndarray, subs: list[CompactGaussians]) ->
     return splat
 
 
-def _free_cells(s: HierarchyState, frees: list[CompactFree], active: bool) -> FreeFn:
+def free_sources(s: HierarchyState, frees: list[CompactFree], active: bool) -> FreeFn:
     """The free cells of one chunk: the active table (when it may reach the chunk) and each submap's voxels."""
 
     def free_cells(lo: np.ndarray, fshape: tuple[int, int, int], fres: float) -> np.ndarray:
@@ -196,7 +200,7 @@ def _free_cells(s: HierarchyState, frees: list[CompactFree], active: bool) -> Fr
     return free_cells
 
 
-def _cache_rows(s: HierarchyState, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def cache_rows(s: HierarchyState, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Rows of the cache whose centre lies in [lo, hi]."""
     if s.cache.n == 0:
         return np.zeros(0, np.int64)
@@ -233,17 +237,25 @@ def tiles(
                     yield a2, b2
 
 
-def chunks(s: HierarchyState) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Boxes to evaluate, padded: the local window (cache Gaussians and active free space, all that
-    active submaps hold) and each inactive submap's bounds (its Gaussians and free voxels)."""
+def window(s: HierarchyState) -> tuple[np.ndarray, np.ndarray] | None:
+    """The local window, padded: the box of the cache's Gaussians and the active free space (all that active
+    submaps hold); None when both are empty."""
     m = s.hcfg.query_margin
-    out = []
     lo, hi = s.free_lo.copy(), s.free_hi.copy()
     if s.cache.n:
         c_lo, c_hi = column_minmax(s.cache.mu)
         lo, hi = np.minimum(lo, c_lo), np.maximum(hi, c_hi)
     if np.all(hi >= lo):
-        out.append((lo - m, hi + m))
+        return lo - m, hi + m
+    return None
+
+
+def chunks(s: HierarchyState) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Boxes to evaluate, padded: the local window (:func:`window`) and each inactive submap's bounds (its
+    Gaussians and free voxels)."""
+    m = s.hcfg.query_margin
+    win = window(s)
+    out = [] if win is None else [win]
     for _, sm in sorted(s.submaps.items()):
         if sm.active:
             continue

@@ -68,6 +68,7 @@ class HierarchyState:
         free_hi: (3,) upper bound.
         events: What happened to submaps, in order (for diagnostics and tests).
         offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
+        lod_ms: Wall time (ms) spent refreshing level-of-detail summaries so far.
     """
 
     cfg: CoreConfig
@@ -92,6 +93,7 @@ class HierarchyState:
     free_hi: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
     events: list[Event] = field(default_factory=list)
     offload_tmp: tempfile.TemporaryDirectory[str] | None = None
+    lod_ms: float = 0.0
 
     @classmethod
     def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
+from gem_occ_ros.hierarchy.summary import LodSummary
 
 __all__ = ["Submap"]
 
@@ -33,6 +34,8 @@ class Submap:
         floor_level: Storey index.
         created: Observation index it was created at.
         compacted_stamp: Latest Gaussian stamp at its last compaction (Gaussians updated later are new to it).
+        lod: Its level-of-detail summary while inactive (None while active, or until built: ``hierarchy.lod``).
+        lod_dirty: (2, 3) box (m) where the summary is stale, None when it is current.
     """
 
     id: int
@@ -49,6 +52,8 @@ class Submap:
     floor_level: int = 0
     created: int = 0
     compacted_stamp: float = -np.inf
+    lod: LodSummary | None = None
+    lod_dirty: np.ndarray | None = None
 
     @property
     def active(self) -> bool:
@@ -66,7 +71,8 @@ class Submap:
         return bool(np.all(np.asarray(lo) <= self.hi + margin) and np.all(np.asarray(hi) >= self.lo - margin))
 
     def memory_bytes(self) -> int:
-        """RAM held by its compact Gaussians, free voxels and wall voxels."""
+        """RAM held by its compact Gaussians, free voxels, wall voxels and level-of-detail summary."""
         g = self.gaussians.memory_bytes() if self.gaussians is not None else 0
         f = self.free.memory_bytes() if self.free is not None else 0
-        return int(g + f + self.wall_ijk.nbytes)
+        lod = self.lod.memory_bytes() if self.lod is not None else 0
+        return int(g + f + self.wall_ijk.nbytes + lod)
