@@ -199,13 +199,14 @@ class GemOccClient:
 
         The response is of the client's service type, which rosidl's generated classes do not tell a type checker.
         """
+        done = threading.Event()
         future = client.call_async(request)
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                client.remove_pending_request(future)
-                raise AssertionError(f"service {client.srv_name} did not answer within {timeout} s")
-            time.sleep(0.005)
+        # Woken by the spinning thread when the answer arrives: polling would add up to a poll period to
+        # every call's measured latency.
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(future)
+            raise AssertionError(f"service {client.srv_name} did not answer within {timeout} s")
         return future.result()
 
     @staticmethod
