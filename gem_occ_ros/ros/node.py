@@ -60,9 +60,6 @@ from gem_occ_ros.sync import INPUT_ORDER
 __all__ = ["GemOccNode", "camera_input_topics", "main"]
 
 _POLL_PERIOD = 0.05  # s: wall-clock timeouts of the synchronizer when streams stop
-_GIL_SWITCH_INTERVAL = 0.001
-"""s a thread holding the GIL runs before another that waits for it gets it (Python's default: 0.005): the
-executor's short callbacks (a message, a query) wait less behind the worker's Python between its kernels."""
 
 
 def camera_input_topics(cfg: MapperConfig, index: int) -> list[tuple[str, str, type]]:
@@ -419,7 +416,6 @@ def main(args: list[str] | None = None) -> int:
     # Our own handlers (not rclpy's, which shut the context down at once): SIGTERM is handled like SIGINT,
     # and the shutdown below still has a valid context, so its log lines reach /rosout.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    sys.setswitchinterval(_GIL_SWITCH_INTERVAL)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
