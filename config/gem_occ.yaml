@@ -27,6 +27,7 @@ gem_occ:
       insert_voxel: 0.03
       hash_cell: 0.1
       free_margin: 3.0
+      free_carve_margin: 2.0
       free_min_beta: 0.05
       free_window: 3
       free_voxel: 0.1

@@ -63,8 +63,13 @@ class CoreConfig(ConfigSection):
     # --- free space (B.2, visibility)
     free_margin: float = param(
         3.0,
-        "A Gaussian is in front of the hit when its depth < D - free_margin*(sigma_ray + sigma_meas); a free-cache "
-        "sub-cell is free when its centre's depth < D - free_margin*sigma_meas",
+        "A Gaussian is in front of the hit when its depth < D - free_margin*(sigma_ray + sigma_meas)",
+        min=0.0,
+    )
+    free_carve_margin: float = param(
+        2.0,
+        "A free-cache sub-cell is free when its centre's depth < D - free_carve_margin*sigma, sigma the "
+        "measurement's own depth noise (predicted or the noise model; not raised to min_sigma)",
         min=0.0,
     )
     free_min_beta: float = param(0.05, "Overlap beta below this gives no free-space update", min=0.0, max=1.0)

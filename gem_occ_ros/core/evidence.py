@@ -28,6 +28,7 @@ __all__ = [
     "check_evidence",
     "clean_depth",
     "depth_noise_sigma",
+    "measurement_noise",
     "measurement_sigma",
     "valid_depth_mask",
 ]
@@ -127,6 +128,16 @@ def clean_depth(ev: LocalEvidence, cfg: CoreConfig) -> tuple[np.ndarray, np.ndar
         np.asarray(ev.confidence, dtype=np.float32), pred, use_pred, cfg.min_range, cfg.max_range,
         _MODELS[cfg.noise_model], cfg.noise_a, cfg.noise_b, cfg.min_sigma, cfg.max_sigma,
     )  # fmt: skip
+
+
+def measurement_noise(ev: LocalEvidence, cfg: CoreConfig, depth: np.ndarray) -> np.ndarray:
+    """(H, W) float32 depth noise of the measurement itself: predicted when given and enabled (``max_sigma``
+    where not finite), else the noise model at ``depth``. Not raised to ``min_sigma``, which bounds the
+    support of Gaussians, not the noise."""
+    if ev.depth_sigma is not None and cfg.use_predicted_sigma:
+        s = np.asarray(ev.depth_sigma, dtype=np.float32)
+        return np.where(np.isfinite(s), s, np.float32(cfg.max_sigma)).astype(np.float32)
+    return np.asarray(depth_noise_sigma(depth, cfg), dtype=np.float32)
 
 
 def valid_depth_mask(ev: LocalEvidence, cfg: CoreConfig) -> np.ndarray:

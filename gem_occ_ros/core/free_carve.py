@@ -2,7 +2,7 @@
 
 Each candidate cell of the frustum is projected into the image, as TSDF integrators do, instead of marching
 rays from sampled pixels, so every cell the sensor saw through is reached whatever its distance. A cell is
-free when all of it lies in front of the free limit E = D - ``free_margin`` * sigma_par (z-depth) of every
+free when all of it lies in front of the free limit E = D - ``free_carve_margin`` * sigma (z-depth) of every
 pixel its footprint covers: its farthest z-depth is below the smallest E over that footprint. Invalid pixels
 have E = 0, so a footprint touching one is never free, and a cell behind a hit is never free.
 

@@ -12,8 +12,9 @@ Then l_j -= beta Delta l_free (clamped) and the Gaussian's free-contradiction co
 The cache is a hash of coarse voxels (``free_voxel``), each with a view count and a 4x4x4 bit mask of free
 sub-cells; it is never a dense tensor. Each image marks the sub-cells it proves free by projection
 (``core.free_carve``): a sub-cell is free when all of it lies in front of D - k s_m over every pixel it
-covers, so a marked sub-cell lies before the hit, and every such sub-cell of the frustum is marked whatever
-its distance. A query point is FREE only where its sub-cell is marked and its voxel was marked by at least
+covers (k = ``free_carve_margin``, s_m the measurement's own noise, not raised to ``min_sigma``), so a
+marked sub-cell lies before the hit, and every such sub-cell of the frustum is marked whatever its distance.
+A query point is FREE only where its sub-cell is marked and its voxel was marked by at least
 ``free_min_count`` views; everything never seen through, in particular space behind a first hit, stays
 UNKNOWN.
 """
@@ -26,7 +27,7 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
-from gem_occ_ros.core.evidence import clean_depth
+from gem_occ_ros.core.evidence import clean_depth, measurement_noise
 from gem_occ_ros.core.free_carve import carve_frame, free_limit_pyramid, merge_masks
 from gem_occ_ros.core.free_raster import rasterize_free
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, cell_key, find_slot, grow_table, insert_slot, new_table
@@ -194,8 +195,10 @@ class FreeSpaceCache:
         self, ev: LocalEvidence, cfg: CoreConfig, *, cleaned: tuple[np.ndarray, np.ndarray] | None = None
     ) -> int:
         """Mark the sub-cells ``ev`` proves free (``core.free_carve``); returns how many voxels it marked."""
-        depth, sig = cleaned if cleaned is not None else clean_depth(ev, cfg)
-        pyramid = free_limit_pyramid(depth, sig, float(cfg.free_margin))
+        depth = cleaned[0] if cleaned is not None else clean_depth(ev, cfg)[0]
+        # The measurement's own noise: min_sigma bounds the Gaussians' support, and a margin raised to it
+        # would leave the cells next to every surface UNKNOWN on precise depth.
+        pyramid = free_limit_pyramid(depth, measurement_noise(ev, cfg, depth), float(cfg.free_carve_margin))
         marked = 0
         for masks, v0 in carve_frame(pyramid, ev.K, ev.T_world_cam, voxel=self.voxel):
             self._keys, self._vals = grow_table(self._keys, self._vals, self.used, int(np.count_nonzero(masks)))

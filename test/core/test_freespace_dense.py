@@ -42,20 +42,39 @@ def _ray_points(f: Frame, rng: np.random.Generator, *, near: float, clearance: f
 
 
 def test_room_seen_from_4m_has_no_unknown_holes():
-    # One frame from the x = 0.5 end towards the far wall 4 m away: every point on a pixel ray, 3 sigma of
-    # the noise model plus a sub-cell before its hit and as far from every wall, floor and ceiling, is FREE.
+    # One frame from the x = 0.5 end towards the far wall 4 m away: every point on a pixel ray, the carve
+    # margin (2 sigma of the noise model) plus a sub-cell before its hit and as far from every wall, floor and
+    # ceiling, is FREE.
     f = _frame(ROOM, [0.5, 2.0, 1.4], [4.5, 2.0, 1.2])
     assert f.depth.max() > 4.0
     m = Mapper(FLAT())
     m.integrate_evidence([evidence_from_frame(f)])
     cfg = m.config.mapper
-    sigma = min(max(cfg.noise_a + cfg.noise_b * 4.5**2, cfg.min_sigma), cfg.max_sigma)
-    gap = cfg.free_margin * sigma + 0.03
+    sigma = cfg.noise_a + cfg.noise_b * 4.5**2
+    gap = cfg.free_carve_margin * sigma + 0.03
     pts = _ray_points(f, np.random.default_rng(0), near=0.1, clearance=gap, n=60000)
     pts = pts[np.all((pts > ROOM.lo + gap) & (pts < ROOM.hi - gap), axis=1)]
     assert len(pts) > 20000
     state = m.query(pts).state
     assert (state == STATE_FREE).all(), f"{int((state == STATE_UNKNOWN).sum())} UNKNOWN of {len(pts)}"
+
+
+def test_cells_beside_a_wall_seen_on_precise_depth_are_free():
+    # Exact depth of the far wall (x = 5) seen head-on from 2 m: the 5 cm cells whose face lies on the wall
+    # are seen free (the margin is 2 sigma of the noise, 2 cm, not 3 times the Gaussians' 1.5 cm support bound):
+    # none UNKNOWN, most FREE; the cells the wall passes through are OCCUPIED.
+    frames = [_frame(ROOM, [3.0, y, 1.4], [5.0, y, 1.4], stamp=i) for i, y in enumerate((1.8, 2.0, 2.2))]
+    m = Mapper(FLAT())
+    for f in frames:
+        m.integrate_evidence([evidence_from_frame(f)])
+    lo, hi = np.array([4.9, 1.6, 1.0]), np.array([5.05, 2.4, 1.8])
+    shape, r = m.query_box(lo, hi, 0.05)
+    state = r.state.reshape(shape)
+    # x cells 4.90-4.95, 4.95-5.00 (beside the wall), 5.00-5.05 (the wall's solid-side cell).
+    assert not (state[1] == STATE_UNKNOWN).any()
+    assert (state[1] == STATE_FREE).mean() > 0.7
+    assert (state[0] == STATE_FREE).all()
+    assert (state[2] == STATE_OCCUPIED).mean() > 0.95
 
 
 def test_dense_box_behind_wall_and_outside_room_is_never_free():
