@@ -200,6 +200,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "idle_query_ms_p95": float(np.percentile(idle_lat, 95)),
         "query_parts_ms_idle": family(d, "query_ms_mean"),
         "query_request_build_ms": build_ms,
+        "gil_wait_ms_integrating": family(d_load, "gil_wait_ms"),
+        "gil_wait_ms_idle": family(d, "gil_wait_ms"),
         "reads_from_view": int(num("reads.from_view")),
         "reads_from_map": int(num("reads.from_map")),
         "read_wait_ms_max": num("reads.wait_ms_max"),
@@ -228,6 +230,8 @@ def _table(r: dict[str, Any]) -> str:
             ", ".join(f"{k} {v:.1f}" for k, v in r["integrate_ms_by_stage"].items() if k != "total") or "n/a",
         ),
         ("  outside integrate (ms, mean)", ", ".join(f"{k} {v:.1f}" for k, v in r["frame_ms"].items()) or "n/a"),
+        ("GIL wait integrating (ms)", _parts(r["gil_wait_ms_integrating"])),
+        ("GIL wait idle (ms)", _parts(r["gil_wait_ms_idle"])),
         ("last publish (ms)", ", ".join(f"{k} {v:.0f}" for k, v in r["publish_ms"].items()) or "n/a"),
         (
             f"query {r['query_points']} pts integrating p50/p95/max",

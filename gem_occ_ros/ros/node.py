@@ -44,6 +44,7 @@ from gem_occ_ros import snapshots
 from gem_occ_ros.config import NODE_NAME, MapperConfig
 from gem_occ_ros.errors import ConfigError, GemOccError
 from gem_occ_ros.pipeline import MappingPipeline
+from gem_occ_ros.pipeline.gil_probe import GilProbe
 from gem_occ_ros.pipeline.query_gate import QueryGate
 from gem_occ_ros.ros.diagnostics import DiagnosticsReporter
 from gem_occ_ros.ros.graph import graph_markers, submap_graph_msg
@@ -129,6 +130,8 @@ class GemOccNode(Node):
             "(the first start after an install compiles them: up to a minute; later starts ~1 s)"
         )
         warm = self.pipeline.warm_up()
+        self._gil_probe = GilProbe()
+        self._gil_probe.start()
         if nc.resume:  # before the topics open: no frame is integrated into the map a snapshot then replaces
             self.resume()
 
@@ -331,6 +334,7 @@ class GemOccNode(Node):
             "queries_busy.wait_timeout": gate.refused_timeout,
             "query_wait_ms_max": 1e3 * gate.max_wait_s,
             **{f"query_ms_mean.{k}": v for k, v in self.map_services.query_parts_mean().items()},
+            **{f"gil_wait_ms.{k}": v for k, v in self._gil_probe.delays_ms().items()},
             **{f"publish_ms.{k}": v for k, v in self._publish_ms.items()},
         }
         stats = self.pipeline.stats()
@@ -397,6 +401,7 @@ class GemOccNode(Node):
     def shutdown(self) -> None:
         """Stop the worker (the frame in flight finishes), drop queued frames (counted), autosave if configured."""
         self._stop.set()
+        self._gil_probe.stop()
         self.pipeline.wake()
         self._worker.join(timeout=30.0)
         if self._worker.is_alive():
