@@ -16,7 +16,11 @@ the HierarchicalMemory. Reported per run:
 - IoU / mIoU of both on the GT grid, over voxels either map observed, and over the voxels the sequence's
   depth observed (``*_seen``: one mask for both, independent of the maps);
 - integrate ms per observation, mean, median and p95, of both; with ``--plot``, a figure of ms per
-  observation against observations (running median) for every building, both memories.
+  observation against observations (running median) for every building, both memories;
+- level of detail (``lod_*``, hierarchical only): the whole building at ``hierarchy.lod_voxel`` read from
+  the summaries of inactive submaps, exact at that resolution, and exact at 0.05 m (best of 2 each), and
+  the IoU of the occupied cells of the summary answer against the exact 0.05 m answer max-pooled to
+  ``lod_voxel`` (a cell is occupied when any of its fine cells is).
 """
 
 from __future__ import annotations
@@ -241,6 +245,8 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
     s_flat = occupancy_metrics(r_flat.state, r_flat.label, gt, known=seen)
     s_hier = occupancy_metrics(r_hier.state, r_hier.label, gt, known=seen)
 
+    lod_row = _level_of_detail(hier.memory, lo, hi) if config.hierarchy.lod_voxel > 0 else {}
+
     mb_flat = flat.memory_bytes() / 1e6
     mb_hier = hier.memory_bytes() / 1e6
     hs = hier.stats()["hierarchy"]
@@ -288,6 +294,59 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
         "integrate_ms_series_flat": [round(v, 2) for v in f_ms],
         "integrate_ms_series_hier": [round(v, 2) for v in h_ms],
         "sim_s": round(t_sim, 1),
+        **lod_row,
+    }
+
+
+LOD_FINE = 0.05
+"""Resolution (m) of the exact fine answer the level-of-detail answer is scored against."""
+
+
+def _level_of_detail(hier: HierarchicalMemory, lo: np.ndarray, hi: np.ndarray) -> dict[str, Any]:
+    """The whole building at ``lod_voxel`` from summaries and exactly, and exactly at ``LOD_FINE``: times
+    (best of 2, interleaved) and the occupied-cell IoU of the summary answer against the fine answer
+    max-pooled (the box is cut to whole coarse cells, so each holds exactly k^3 fine ones)."""
+    from gem_occ_ros.labels import STATE_OCCUPIED
+
+    v = hier.config.hierarchy.lod_voxel
+    k = max(1, round(v / LOD_FINE))
+    coarse = hier.query_box(lo, hi, v, exact=True)[0]
+    hi = lo + np.asarray(coarse) * v
+    t_lod, t_exact, t_fine = [], [], []
+    for _ in range(2):
+        t_lod.append(_time(lambda: hier.query_box(lo, hi, v))[0])
+        t_exact.append(_time(lambda: hier.query_box(lo, hi, v, exact=True))[0])
+        t_fine.append(_time(lambda: hier.query_box(lo, hi, LOD_FINE, exact=True))[0])
+    shape, r_lod = hier.query_box(lo, hi, v)
+    _, r_exact = hier.query_box(lo, hi, v, exact=True)
+    fshape, r_fine = hier.query_box(lo, hi, LOD_FINE, exact=True)
+    nx, ny, nz = shape
+    fine_occ = (r_fine.state == STATE_OCCUPIED).reshape(fshape)[: nx * k, : ny * k, : nz * k]
+    pooled = fine_occ.reshape(nx, k, ny, k, nz, k).any(axis=(1, 3, 5)).ravel()
+    occ_lod = r_lod.state == STATE_OCCUPIED
+    occ_exact = r_exact.state == STATE_OCCUPIED
+
+    def iou(a: np.ndarray, b: np.ndarray) -> float:
+        union = int(np.count_nonzero(a | b))
+        return float(np.count_nonzero(a & b)) / union if union else float("nan")
+
+    best_lod, best_exact, best_fine = min(t_lod), min(t_exact), min(t_fine)
+    hs = hier.hierarchy_stats()
+    return {
+        "lod_voxel": v,
+        "lod_query_ms": round(best_lod, 1),
+        "lod_exact_query_ms": round(best_exact, 1),
+        "lod_fine_query_ms": round(best_fine, 1),
+        "lod_ratio_fine": round(best_lod / best_fine, 3),
+        "lod_exact_ratio_fine": round(best_exact / best_fine, 3),
+        "lod_iou_pooled": round(iou(occ_lod, pooled), 4),
+        "lod_iou_exact": round(iou(occ_lod, occ_exact), 4),
+        "lod_exact_iou_pooled": round(iou(occ_exact, pooled), 4),
+        "lod_state_agree": round(float(np.mean(r_lod.state == r_exact.state)), 4),
+        "lod_occupied_cells": int(np.count_nonzero(occ_lod)),
+        "lod_pooled_occupied_cells": int(np.count_nonzero(pooled)),
+        "lod_mb": round(hs["lod_bytes"] / 1e6, 2),
+        "lod_refresh_ms_per_obs": round(hs["lod_refresh_ms"] / max(hier.frames, 1), 2),
     }
 
 
@@ -305,9 +364,18 @@ _COLUMNS = [
 ]  # fmt: skip
 
 
-def _table(rows: list[dict[str, Any]]) -> str:
-    heads = [h for _, h in _COLUMNS]
-    cells = [[str(r[k]) for k, _ in _COLUMNS] for r in rows]
+_LOD_COLUMNS = [
+    ("building", "building"), ("lod_query_ms", "lod q ms"), ("lod_exact_query_ms", "exact q ms"),
+    ("lod_fine_query_ms", f"{LOD_FINE} q ms"), ("lod_ratio_fine", "lod / fine"),
+    ("lod_exact_ratio_fine", "exact / fine"), ("lod_iou_pooled", "IoU vs pooled"),
+    ("lod_exact_iou_pooled", "exact IoU vs pooled"), ("lod_mb", "lod MB"),
+    ("lod_refresh_ms_per_obs", "refresh ms/obs"),
+]  # fmt: skip
+
+
+def _table(rows: list[dict[str, Any]], columns: list[tuple[str, str]] = _COLUMNS) -> str:
+    heads = [h for _, h in columns]
+    cells = [[str(r[k]) for k, _ in columns] for r in rows]
     widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
     line = " | ".join(h.ljust(w) for h, w in zip(heads, widths))
     sep = "-|-".join("-" * w for w in widths)
@@ -372,6 +440,9 @@ def main(args: argparse.Namespace) -> int:
             rows.append(row)
             print(f"{name}: done ({row['sim_s']} s simulation)", flush=True)
     print(_table(rows))
+    lod_rows = [r for r in rows if "lod_query_ms" in r]
+    if lod_rows:
+        print(_table(lod_rows, _LOD_COLUMNS))
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows}))

@@ -15,6 +15,7 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.query import box_shape, cell_reach, centre_reach, query_box_with
+from gem_occ_ros.core.spatial_hash import unpack_keys
 from gem_occ_ros.core.store import FIELDS
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.queries import cache_rows, free_sources, splat_sources, tiles, window
@@ -23,7 +24,10 @@ from gem_occ_ros.hierarchy.summary import LodSummary
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED, STATE_UNKNOWN
 from gem_occ_ros.types import QueryResult
 
-__all__ = ["applies", "query_box"]
+__all__ = ["WINDOW_TILE", "applies", "query_box"]
+
+WINDOW_TILE = 16
+"""Cells per side of the window's tiles: tiles with nothing of the window near are not evaluated."""
 
 
 def applies(s: HierarchyState, resolution: float, *, exact: bool) -> bool:
@@ -83,7 +87,10 @@ def _window(s: HierarchyState, cells: _Cells, bmin: np.ndarray, shape: tuple[int
     reach = max(s.hcfg.query_margin, centre_reach(cfg)) + cell_reach(cfg, min(res, cfg.box_sample_resolution))
     grids = {k: getattr(cells, k).reshape(shape) for k in ("occ", "p_o", "label_o", "lp_o", "p_n", "lp_n")}
     wfree = cells.window_free.reshape(shape)
-    for a, b in tiles(bmin, shape, res, [win]):
+    busy = _busy_tiles(s, bmin, shape, res)
+    for a, b in tiles(bmin, shape, res, [win], size=WINDOW_TILE):
+        if not busy[tuple(a // WINDOW_TILE)]:
+            continue  # nothing of the window near: UNKNOWN, as the exact answer there
         c_lo, c_hi = bmin + a * res, bmin + b * res
         cshape = (int(b[0] - a[0]), int(b[1] - a[1]), int(b[2] - a[2]))
         rows = cache_rows(s, c_lo - reach, c_hi + reach)
@@ -101,6 +108,24 @@ def _window(s: HierarchyState, cells: _Cells, bmin: np.ndarray, shape: tuple[int
         grids["p_n"][sl] = np.where(occ, -1.0, p)
         grids["lp_n"][sl] = np.where(occ, 0.0, lp)
         wfree[sl] = (r.state == STATE_FREE).reshape(cshape)
+
+
+def _busy_tiles(s: HierarchyState, bmin: np.ndarray, shape: tuple[int, int, int], res: float) -> np.ndarray:
+    """(tiles per axis) bool: the window tiles holding a cache Gaussian's centre or an active free voxel,
+    and the tiles around them (a Gaussian or voxel reaches less than a tile past its own)."""
+    side = WINDOW_TILE * res
+    n = np.maximum(-(-np.asarray(shape) // WINDOW_TILE), 1)
+    busy = np.zeros(tuple(int(v) + 2 for v in n), bool)  # one tile of padding each side
+    pts = [s.cache.mu.astype(np.float64)] if s.cache.n else []
+    if len(s.free):
+        pts.append((unpack_keys(s.free.arrays()["keys"]) + 0.5) * s.free.voxel)
+    for p in pts:
+        t = np.floor((p - bmin) / side).astype(np.int64) + 1
+        inside = np.all((t >= 0) & (t < np.asarray(busy.shape)), axis=1)
+        busy[tuple(t[inside].T)] = True
+    for d in range(3):  # separable: the 3 x 3 x 3 tiles around each
+        busy = busy | np.roll(busy, 1, axis=d) | np.roll(busy, -1, axis=d)
+    return busy[1:-1, 1:-1, 1:-1]
 
 
 def _axis_masks(sub: int) -> np.ndarray:

@@ -126,16 +126,35 @@ def compact_config(s: HierarchyState) -> CoreConfig:
     )
 
 
-def store_inactive(s: HierarchyState, sm: Submap, sub: GaussianStore) -> None:
-    """Hold the Gaussians ``sub`` compactly as inactive submap ``sm``'s (bounds and wall voxels updated)."""
+def store_inactive(
+    s: HierarchyState, sm: Submap, sub: GaussianStore, *, changed: tuple[np.ndarray, np.ndarray] | None = None
+) -> None:
+    """Hold the Gaussians ``sub`` compactly as inactive submap ``sm``'s (bounds and wall voxels updated).
+
+    ``changed``: the box (m) of the centres that differ from what ``sm`` held (added, removed, merged);
+    its summary is recomputed around them only. None: all of it.
+    """
     b = sub.bounds(sigmas=s.cfg.query_cutoff)
     if b is not None:
         sm.lo = np.minimum(sm.lo, b[0])
         sm.hi = np.maximum(sm.hi, b[1])
-    sm.gaussians = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
+    prev = sm.gaussians
+    g = None
+    if prev is not None:
+        # Re-encoded on the anchor it has, so the Gaussians it kept keep their int16 centres exactly.
+        g = CompactGaussians.from_store(sub, anchor=prev.anchor, float16=s.hcfg.float16)
+        if g.float16 != s.hcfg.float16:  # beyond the int16 range of that anchor
+            g = None
+    if g is None:
+        g = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
+    sm.gaussians = g
     sm.num_gaussians = sub.n
     sm.wall_ijk = s.wall_ijk(sub.mu, sub.logodds)
-    lod.mark(sm)
+    if changed is None or sm.lod is None or prev is None or not np.array_equal(prev.anchor, g.anchor):
+        lod.mark(sm)
+    else:
+        r = lod.gaussian_reach(s)
+        lod.mark(sm, changed[0] - r, changed[1] + r)
 
 
 def enforce_budget(s: HierarchyState) -> None:

@@ -94,7 +94,7 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
                 g.update({k: arrays[f"hier_s{sid}_{k}"] for k in COMPACT_EXTRA if f"hier_s{sid}_{k}" in arrays})
                 sm.gaussians = CompactGaussians(g, anchor=np.asarray(d["anchor"]), float16=bool(d["float16"]))
                 sm.wall_ijk = arrays[f"hier_s{sid}_wall"]
-                if isinstance(d.get("lod"), dict):
+                if s.hcfg.lod_voxel > 0 and isinstance(d.get("lod"), dict):
                     prefix = f"hier_l{sid}_"
                     sm.lod = LodSummary.from_file(
                         d["lod"], {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}

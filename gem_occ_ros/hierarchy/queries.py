@@ -208,11 +208,16 @@ def cache_rows(s: HierarchyState, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def tiles(
-    bmin: np.ndarray, shape: tuple[int, int, int], res: float, chunks: list[tuple[np.ndarray, np.ndarray]]
+    bmin: np.ndarray,
+    shape: tuple[int, int, int],
+    res: float,
+    chunks: list[tuple[np.ndarray, np.ndarray]],
+    *,
+    size: int = TILE,
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Disjoint tiles of the box grid (cell index ranges [a, b)) cut to the chunks they meet.
 
-    Tiles of at most ``TILE`` cells a side are evaluated once each; a tile meeting no chunk (no submap,
+    Tiles of at most ``size`` cells a side are evaluated once each; a tile meeting no chunk (no submap,
     no cache) is skipped, and a tile is trimmed to the bounding box of the chunks it meets.
     """
     if not chunks:
@@ -220,11 +225,11 @@ def tiles(
     c_lo = np.array([c[0] for c in chunks])
     c_hi = np.array([c[1] for c in chunks])
     n = np.asarray(shape)
-    for ti in range(0, n[0], TILE):
-        for tj in range(0, n[1], TILE):
-            for tk in range(0, n[2], TILE):
+    for ti in range(0, n[0], size):
+        for tj in range(0, n[1], size):
+            for tk in range(0, n[2], size):
                 a = np.array([ti, tj, tk])
-                b = np.minimum(a + TILE, n)
+                b = np.minimum(a + size, n)
                 t_lo, t_hi = bmin + a * res, bmin + b * res
                 meet = np.all(c_lo <= t_hi, axis=1) & np.all(c_hi >= t_lo, axis=1)
                 if not meet.any():

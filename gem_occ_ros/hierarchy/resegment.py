@@ -215,7 +215,7 @@ def move_out(s: HierarchyState, sid: int, own: np.ndarray, moved: np.ndarray) ->
     for o in np.unique(own[moved]):
         file_into(s, s.submaps[int(o)], {k: v[own == o] for k, v in arrays.items()})
     keep = GaussianStore.from_arrays({k: v[~moved] for k, v in arrays.items()}, cell_size=s.cfg.hash_cell)
-    store_inactive(s, sm, keep)
+    store_inactive(s, sm, keep, changed=column_minmax(arrays["mu"][moved]))
 
 
 def file_into(s: HierarchyState, dst: Submap, part: dict[str, np.ndarray]) -> None:
@@ -236,4 +236,7 @@ def file_into(s: HierarchyState, dst: Submap, part: dict[str, np.ndarray]) -> No
     store = GaussianStore.from_arrays(arrays, cell_size=s.cfg.hash_cell)
     if s.hcfg.compact_on_deactivate:
         maintain(store, compact_config(s), cursor=store.n - n_new, budget=n_new)
-    store_inactive(s, dst, store)
+    # The merge pass visits the newcomers only: what changed lies within a merge radius of them.
+    c_lo, c_hi = column_minmax(np.asarray(part["mu"], np.float64))
+    reach = compact_config(s).merge_radius
+    store_inactive(s, dst, store, changed=(c_lo - reach, c_hi + reach))
