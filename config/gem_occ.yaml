@@ -117,7 +117,7 @@ gem_occ:
       max_query_cells: 4000000     # query_occupancy refuses larger requests
       max_waiting_queries: 16      # query_occupancy calls in line; more are answered "busy" at once
       query_wait_timeout: 10.0     # s a call may wait for its turn before it is answered "busy"
-      read_view_hold: 2.0          # s after a read during which each frame leaves a copy for readers; 0 = none
+      read_view_hold: 2.0          # s after a query during which each frame leaves a copy for readers; 0 = none
       autosave_period: 0.0         # s; 0 = never
       autosave_on_shutdown: false
       autosave_path: autosave.gemocc   # relative to map_dir

@@ -153,8 +153,8 @@ class NodeConfig(ConfigSection):
     )
     read_view_hold: float = param(
         2.0,
-        "For this many seconds after a read of the map (a service query, a published output), every integrated frame "
-        "leaves a copy of the map for the readers: they answer the map after the last complete frame at once "
+        "For this many seconds after a query_occupancy call, every integrated frame leaves a copy of the map for "
+        "the readers (queries, published outputs): they answer the map after the last complete frame at once "
         "instead of waiting for the frame in flight; 0 = no copies (readers wait for the frame in flight)",
         min=0.0,
         max=3600.0,

@@ -90,10 +90,11 @@ class MapAccess:
     Readers (queries, the published outputs) answer from a *read view* when there is a current one: a copy of
     the map taken under the lock at the end of a frame (``Mapper.read_view``), current until the next frame
     completes. A read during the frame in flight therefore answers the map after the last complete frame at
-    once, never a half-integrated one and without waiting. Views are taken only while someone reads: at the end
-    of each frame that completes within ``node.read_view_hold`` seconds of a read (the cost, ``read_view`` in the
-    frame's stages, grows with the map). Without a current view a read takes the lock and waits for the frame
-    in flight.
+    once, never a half-integrated one and without waiting. Views are taken only while someone queries: at the
+    end of each frame that completes within ``node.read_view_hold`` seconds of a point or box query (the cost,
+    ``read_view`` in the frame's stages, grows with the map: 3 ms at 26k Gaussians, 12 ms at 186k). The
+    published outputs use a current view but do not ask for one. Without a current view a read takes the lock
+    and waits for the frame in flight.
 
     Args:
         config: The whole configuration (map_frame, pose_source and the ``node`` section are used here).
@@ -141,15 +142,15 @@ class MapAccess:
         return self._version
 
     @contextlib.contextmanager
-    def reading(self, *, want_view: bool = True) -> Iterator[Mapper]:
+    def reading(self, *, want_view: bool = False) -> Iterator[Mapper]:
         """``with access.reading() as m:`` — the map after the last complete frame, to read only.
 
         The current read view when there is one (no wait), else the Mapper under :attr:`lock` (waiting for the
         frame in flight).
 
         Args:
-            want_view: Count this read as one that asks the next frames for views (``node.read_view_hold``);
-                False for bookkeeping reads (the map's size for /diagnostics).
+            want_view: Count this read as one that asks the next frames for views (``node.read_view_hold``):
+                the queries of the node's service.
         """
         if want_view:
             self._read_at = self._clock()
@@ -171,7 +172,7 @@ class MapAccess:
         )
 
     def _update_view(self, stats: IntegrateStats) -> None:
-        """Under the lock, after a frame: a new read view when a read came within ``node.read_view_hold`` s."""
+        """Under the lock, after a frame: a new read view when a query came within ``node.read_view_hold`` s."""
         hold = self.config.node.read_view_hold
         if hold > 0 and self._clock() - self._read_at <= hold:
             t0 = time.perf_counter()
@@ -202,7 +203,7 @@ class MapAccess:
 
     def size(self) -> tuple[int, float]:
         """(Gaussians, memory in MB) of the map."""
-        with self.reading(want_view=False) as m:
+        with self.reading() as m:
             return m.num_gaussians, m.memory_bytes() / 1e6
 
     def save(self, path: str | Path) -> None:
@@ -250,11 +251,17 @@ class MapAccess:
                 raise InputError(f"cannot transform from {frame_id!r}: {exc}") from exc
         return points @ T[:3, :3].T + T[:3, 3]
 
-    def query(self, points: np.ndarray, *, frame_id: str = "", stamp_ns: int = 0) -> QueryResult:
-        """Occupancy at (N, 3) points given in ``frame_id`` (empty = map frame)."""
+    def query(
+        self, points: np.ndarray, *, frame_id: str = "", stamp_ns: int = 0, want_view: bool = True
+    ) -> QueryResult:
+        """Occupancy at (N, 3) points given in ``frame_id`` (empty = map frame).
+
+        Args:
+            want_view: Ask the next frames for read views (see :meth:`reading`); False for the outputs' reads.
+        """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         pts = self.transform_to_map(pts, frame_id, stamp_ns)
-        with self.reading() as m:
+        with self.reading(want_view=want_view) as m:
             return m.query(pts)
 
     def query_box(
@@ -266,7 +273,7 @@ class MapAccess:
         """
         frame_id = frame_id.lstrip("/")
         if frame_id in ("", self.config.map_frame):
-            with self.reading() as m:
+            with self.reading(want_view=True) as m:
                 shape, res = m.query_box(np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution)
             return (int(shape[0]), int(shape[1]), int(shape[2])), res
         # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
@@ -416,7 +423,7 @@ class MapAccess:
         centres = lo + (keys + 0.5) * res
         if not len(centres):
             return _no_voxels()
-        r = self.query(centres)
+        r = self.query(centres, want_view=False)
         occ = np.flatnonzero(r.state == STATE_OCCUPIED)
         return centres[occ].astype(np.float32), r.label[occ].astype(np.uint8), r.p_occ[occ].astype(np.float32)
 

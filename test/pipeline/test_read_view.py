@@ -126,10 +126,12 @@ def test_without_read_views_a_query_waits_for_the_frame_and_answers_the_new_map(
 
 
 @pytest.mark.usefixtures("released")
-def test_no_views_are_taken_while_nobody_reads():
+def test_no_views_are_taken_while_nobody_queries():
     access = _access(hold=30.0)
     for i in range(3):
         access.integrate(ROOM.observation(i, FRAMES))
+        access.occupied_voxels(None)  # the published outputs read, but ask for no views
+        access.bounds()
     assert access.read_counts().views == 0
     access.query(POINTS[:1])
     access.integrate(ROOM.observation(3, FRAMES))
