@@ -62,6 +62,9 @@ __all__ = [
 
 MAX_BOX_CELLS = 64_000_000
 _EPS = 1e-9
+_FACE_TOL = 1e-4
+"""A Gaussian centred within this (m) of a cell face counts as centred on it (float32 centres of compact submaps
+round by up to about 5e-7 m at 10 m from the origin)."""
 
 
 @nb.njit(cache=True, parallel=True)
@@ -142,7 +145,7 @@ def finish_sums(
     label_prob float32). OCCUPIED where p_occ > ``tau_occ``, else FREE where ``free`` (bool per point /
     cell), else UNKNOWN; label = argmax + 1 where occupied (0 otherwise; IGNORE where occupied by Gaussians
     without a label); label_prob wherever any Gaussian contributed."""
-    # The cell rule with the centre sums for the cell's own and "free" as all of its octants free.
+    # The cell rule with the point's own sums at its centre and "free" as all of its octants free.
     logp, wsum, sem = sums
     n_free = np.where(np.asarray(free, dtype=np.bool_), np.uint8(8), np.uint8(0))
     return _finish_kernel(logp, wsum, sem, logp, n_free, np.float32(tau_occ))
@@ -184,7 +187,8 @@ def splat_gaussian(
     here, the hierarchy's compact submaps): ``(ex, ey, ez)`` the cutoff half-extents of its cell-widened
     covariance (``cell_variance``), ``pw`` that covariance's precision and ``p`` its own (upper triangles),
     ``prob`` its class distribution. The cell sums (``logp``, ``wsum``, ``sem``) take kappa of the widened
-    covariance at the cell centre, ``logp_c`` kappa of its own (the cell centre as a point).
+    covariance at the cell centre; ``logp_c`` kappa of its own (the cell centre as a point) in the cells whose
+    slab across the Gaussian's thinnest world axis holds its centre (strictly inside the two faces).
     """
     # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
     a0 = max(int(np.ceil((mx - ex - bmin[0]) / res - 0.5)), i_lo)
@@ -198,6 +202,11 @@ def splat_gaussian(
     if b0 > b1 or c0 > c1:
         return
     n_c = prob.shape[0]
+    # The centre sums take a Gaussian only in the cells whose slab across its thinnest world axis (largest
+    # precision) holds its centre: a surface lying on a cell face (a Gaussian centred on it) belongs to the
+    # cell behind, not to the part-free cell whose centre its tail reaches.
+    axis = 0 if p[0] >= p[3] and p[0] >= p[5] else (1 if p[3] >= p[5] else 2)
+    h = 0.5 * res - _FACE_TOL
     for i in range(a0, a1 + 1):
         dx = bmin[0] + (i + 0.5) * res - mx
         for j in range(b0, b1 + 1):
@@ -213,8 +222,9 @@ def splat_gaussian(
                     for c in range(n_c):
                         sem[idx, c] += kap * prob[c]
                     # The widened precision is the smaller: m >= mw, so this is inside the widened cutoff.
+                    dn = dx if axis == 0 else (dy if axis == 1 else dz)
                     m = quad6(p, dx, dy, dz)
-                    if m < cutoff2:
+                    if m < cutoff2 and abs(dn) < h:
                         logp_c[idx] += math.log1p(-pi_g * math.exp(-0.5 * m))
 
 
@@ -267,7 +277,8 @@ def reach_cells(x_min: float, x_max: float, bmin_x: float, resolution: float, nx
 
 BoxSums = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """Dense accumulators of a box grid: log prod (1 - pi kappa), sum pi kappa, sum pi kappa p over the cell
-(cell-widened covariances), and log prod (1 - pi kappa) at the cell centre."""
+(cell-widened covariances), and log prod (1 - pi kappa) at the cell centre of the Gaussians centred in the
+cell's slab across their thinnest axis (``splat_gaussian``)."""
 
 
 def box_sums(shape: tuple[int, int, int], n_classes: int) -> BoxSums:
@@ -330,8 +341,9 @@ def finish_cells(
 
     ``n_free``: how many of each cell's 8 octant centres the free space marks (uint8). A cell's p_occ is its
     occupancy over the cell (cell-widened covariances) where none is free; where some part of the cell is
-    observed free it is the occupancy at its centre: a surface lying on the face such a cell shares with a
-    cell behind it belongs to that solid-side cell, as in the surface ground truth. OCCUPIED where p_occ >
+    observed free it is the occupancy at its centre of the Gaussians centred across the cell (within its slab
+    along each one's thinnest axis): a surface beside such a cell, or on the face it shares with a cell
+    behind it, belongs to that solid-side cell, as in the surface ground truth. OCCUPIED where p_occ >
     ``tau_occ``, else FREE where at least half the octants are free, else UNKNOWN; labels from the cell sums
     (as :func:`finish_sums`).
     """
