@@ -61,8 +61,9 @@ def test_room_seen_from_4m_has_no_unknown_holes():
 
 def test_cells_beside_a_wall_seen_on_precise_depth_are_free():
     # Exact depth of the far wall (x = 5) seen head-on from 2 m: the 5 cm cells whose face lies on the wall
-    # are seen free (the margin is 2 sigma of the noise, 2 cm, not 3 times the Gaussians' 1.5 cm support bound):
-    # none UNKNOWN, most FREE; the cells the wall passes through are OCCUPIED.
+    # are FREE (the carve margin is 2 sigma of the noise, 2 cm, not 3 times the Gaussians' 1.5 cm support
+    # bound, and the wall's Gaussians, centred on that face, belong to the cell behind it); the cells the wall
+    # passes through are OCCUPIED.
     frames = [_frame(ROOM, [3.0, y, 1.4], [5.0, y, 1.4], stamp=i) for i, y in enumerate((1.8, 2.0, 2.2))]
     m = Mapper(FLAT())
     for f in frames:
@@ -71,10 +72,8 @@ def test_cells_beside_a_wall_seen_on_precise_depth_are_free():
     shape, r = m.query_box(lo, hi, 0.05)
     state = r.state.reshape(shape)
     # x cells 4.90-4.95, 4.95-5.00 (beside the wall), 5.00-5.05 (the wall's solid-side cell).
-    assert not (state[1] == STATE_UNKNOWN).any()
-    assert (state[1] == STATE_FREE).mean() > 0.7
-    assert (state[0] == STATE_FREE).all()
-    assert (state[2] == STATE_OCCUPIED).mean() > 0.95
+    assert (state[:2] == STATE_FREE).all()
+    assert (state[2] == STATE_OCCUPIED).all()
 
 
 def test_dense_box_behind_wall_and_outside_room_is_never_free():
