@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import rclpy
 
     from gem_occ_ros.data.box_room import BoxRoom
-    from gem_occ_ros.ros.client import GemOccClient
+    from gem_occ_ros.ros.client import GemOccClient, serialization_ms
 
     cfg = MapperConfig.from_yaml(args.config) if args.config else MapperConfig()
     if args.queue_size is not None:
@@ -108,10 +108,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             request = client.points_request(query_pts)
             build_ms = 1e3 * (time.perf_counter() - t0)
 
-            def timed_query() -> tuple[float, bool]:
+            one_point = client.points_request(query_pts[:1])
+
+            def timed_query(req: Any = request) -> tuple[float, bool]:
                 t0 = time.perf_counter()
                 try:
-                    ok = bool(client.query(request).success)
+                    ok = bool(client.query(req).success)
                 except AssertionError:
                     ok = False
                 return time.perf_counter() - t0, ok
@@ -143,13 +145,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             client.wait_for(lambda: client.diag("queue_length") == 0, 60.0, what="the queue to drain")
             time.sleep(0.6)
             idle: list[float] = []
-            for _ in range(args.idle_queries):
-                dt, ok = timed_query()
-                idle.append(dt)
-                failures += not ok
-                time.sleep(0.02)
+            idle_one: list[float] = []  # the per-call cost whatever the size: the floor under the 2,000 points
+            # The 2,000-point calls last: the handler's parts in the diagnostics are those of its last 20 calls.
+            for req, out in ((one_point, idle_one), (request, idle)):
+                for _ in range(args.idle_queries):
+                    dt, ok = timed_query(req)
+                    out.append(dt)
+                    failures += not ok
+                    time.sleep(0.02)
             time.sleep(0.6)
             d = dict(client.diagnostics)
+            answer = client.query(request)
+            request_ser, request_de = serialization_ms(request)
+            answer_ser, answer_de = serialization_ms(answer)
         finally:
             if client is not None:
                 client.close()
@@ -198,8 +206,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "idle_queries": len(idle),
         "idle_query_ms_p50": float(np.percentile(idle_lat, 50)),
         "idle_query_ms_p95": float(np.percentile(idle_lat, 95)),
+        "idle_one_point_ms_p50": float(np.median(np.array(idle_one) * 1e3)) if idle_one else 0.0,
         "query_parts_ms_idle": family(d, "query_ms_mean"),
         "query_request_build_ms": build_ms,
+        "rclpy_ms": {
+            "request_serialize": request_ser,
+            "request_deserialize": request_de,
+            "response_serialize": answer_ser,
+            "response_deserialize": answer_de,
+        },
         "gil_wait_ms_integrating": family(d_load, "gil_wait_ms"),
         "gil_wait_ms_idle": family(d, "gil_wait_ms"),
         "reads_from_view": int(num("reads.from_view")),
@@ -243,7 +258,9 @@ def _table(r: dict[str, Any]) -> str:
             f"{r['idle_query_ms_p50']:.1f} / {r['idle_query_ms_p95']:.1f} ms ({r['idle_queries']} queries)",
         ),
         ("  in the handler (ms, mean)", _parts(r["query_parts_ms_idle"])),
+        ("query 1 pt idle p50 (ms)", f"{r['idle_one_point_ms_p50']:.1f}"),
         ("  request build, once (ms)", f"{r['query_request_build_ms']:.1f}"),
+        ("  rclpy (de)serialization (ms)", _parts(r["rclpy_ms"])),
         (
             "reads from view / map",
             f"{r['reads_from_view']} / {r['reads_from_map']} (longest wait for the map {r['read_wait_ms_max']:.0f} ms; "

@@ -32,9 +32,28 @@ from gem_occ_ros.ros.qos import map_output_qos, tf_qos, tf_static_qos
 from gem_occ_ros.sync import PUBLISH_ORDER
 from gem_occ_ros.types import Observation
 
-__all__ = ["GemOccClient"]
+__all__ = ["GemOccClient", "serialization_ms"]
 
 _TYPES = {"image": Image, "camera_info": CameraInfo, "pose": PoseStamped, "depth": Image, "semantic": Image}
+
+
+def serialization_ms(msg: Any, *, repeat: int = 10) -> tuple[float, float]:
+    """Median ms rclpy takes to serialize ``msg`` and to deserialize it again, in this process (no DDS).
+
+    What a service call pays on both ends besides the transport: the deserialization of a request is done by
+    rclpy before the node's handler runs.
+    """
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    ser, de = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        raw = serialize_message(msg)
+        t1 = time.perf_counter()
+        deserialize_message(raw, type(msg))
+        ser.append(t1 - t0)
+        de.append(time.perf_counter() - t1)
+    return 1e3 * float(np.median(ser)), 1e3 * float(np.median(de))
 
 
 class GemOccClient:

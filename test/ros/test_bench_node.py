@@ -19,6 +19,7 @@ def test_bench_node_short_run(tmp_path, capsys):
     out = tmp_path / "bench.json"
     config = reliable_config(tmp_path / "gem_occ.yaml")
     argv = ["bench", "node", "--seconds", "2", "--width", "160", "--height", "120", "--config", str(config)]
+    argv += ["--idle-queries", "5"]
     assert main([*argv, "--json", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["published"] == 30, r
@@ -28,4 +29,10 @@ def test_bench_node_short_run(tmp_path, capsys):
     assert r["integrated"] + queue_drops <= r["synced"] <= r["received"], r  # (one may still be in the worker)
     assert sum(r["drops"].values()) == r["dropped"], r
     assert r["queries"] >= 1 and r["query_failures"] == 0
+    assert r["idle_queries"] == 5 and r["idle_query_ms_p50"] > 0
+    # Where the time goes: the handler's parts, a frame's path outside its integrate, how readers were served.
+    assert set(r["query_parts_ms_idle"]) == {"convert", "wait", "map", "fill"}, r
+    assert {"convert", "queued", "worker_off_cpu"} <= set(r["frame_ms"]), r
+    assert r["reads_from_view"] + r["reads_from_map"] > 0, r
+    assert r["rclpy_ms"]["request_deserialize"] > 0, r
     assert "integrated" in capsys.readouterr().out
