@@ -5,6 +5,7 @@ cloud's box, the occupancy grid, the building graph, and save / load / reset.
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import threading
 import time
@@ -28,6 +29,8 @@ if TYPE_CHECKING:
     from gem_occ_ros.mapper import Mapper
 
 __all__ = ["Box", "MapAccess", "ReadCounts", "SubmapGraph"]
+
+_log = logging.getLogger("gem_occ_ros.pipeline")
 
 Box = tuple[np.ndarray, np.ndarray]
 """(min, max) corners (3,) float64 of an axis-aligned box in the map frame."""
@@ -121,6 +124,7 @@ class MapAccess:
         self._clock = clock
         self._view: tuple[int, Mapper] | None = None  # (version it copies, the copy); replaced whole, never mutated
         self._read_at = -math.inf  # monotonic time of the last read that asked for views
+        self._count_lock = threading.Lock()  # the read counters: readers run on several threads
         self._reads_view = self._reads_map = self._views = 0
         self._wait_max = 0.0
 
@@ -156,37 +160,47 @@ class MapAccess:
             self._read_at = self._clock()
         view = self._view
         if view is not None and view[0] == self._version:
-            self._reads_view += 1
+            with self._count_lock:
+                self._reads_view += 1
             yield view[1]
             return
         t0 = time.perf_counter()
         with self.lock:
-            self._wait_max = max(self._wait_max, 1e3 * (time.perf_counter() - t0))
-            self._reads_map += 1
+            with self._count_lock:
+                self._wait_max = max(self._wait_max, 1e3 * (time.perf_counter() - t0))
+                self._reads_map += 1
             yield self._mapper
 
     def read_counts(self) -> ReadCounts:
         """How the readers were served so far."""
-        return ReadCounts(
-            from_view=self._reads_view, from_map=self._reads_map, wait_ms_max=self._wait_max, views=self._views
-        )
+        with self._count_lock:
+            return ReadCounts(
+                from_view=self._reads_view, from_map=self._reads_map, wait_ms_max=self._wait_max, views=self._views
+            )
 
     def _update_view(self, stats: IntegrateStats) -> None:
         """Under the lock, after a frame: a new read view when a query came within ``node.read_view_hold`` s."""
         hold = self.config.node.read_view_hold
+        self._view = None  # readers use the map itself meanwhile; the memory of an old copy is given back
         if hold > 0 and self._clock() - self._read_at <= hold:
             t0 = time.perf_counter()
-            self._view = (self._version, self._mapper.read_view())
-            self._views += 1
+            try:
+                view = self._mapper.read_view()
+            except Exception:
+                # The frame is in the map already: a copy that fails must not count it as failed. Readers wait for
+                # the frames in flight instead, as with read_view_hold 0.
+                _log.exception("copying the map for its readers failed; they read the map itself")
+                return
+            self._view = (self._version, view)
+            with self._count_lock:
+                self._views += 1
             stats.ms["read_view"] = 1e3 * (time.perf_counter() - t0)
-        else:
-            self._view = None  # readers use the map itself; the memory of an old copy is given back
 
     def integrate(self, item: Observation | ObservationGroup) -> IntegrateStats:
         """Integrate one frame (errors propagate; the map is unchanged on a bad observation).
 
-        The predictor runs before the lock is taken (it reads nothing of the map), so queries and the outputs
-        wait only for the fusion. Returns the memory's stats, whose ``ms`` also has ``predictor`` and
+        The predictor runs before the lock is taken (it reads nothing of the map), so readers without a current
+        read view wait only for the fusion. Returns the memory's stats, whose ``ms`` also has ``predictor`` and
         ``wait_map`` (the time spent waiting for the lock).
         """
         t0 = time.perf_counter()

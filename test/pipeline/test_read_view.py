@@ -136,3 +136,27 @@ def test_no_views_are_taken_while_nobody_queries():
     access.query(POINTS[:1])
     access.integrate(ROOM.observation(3, FRAMES))
     assert access.read_counts().views == 1
+
+
+class _UncopyableMemory(HierarchicalMemory):
+    """A memory holding something a deep copy refuses (a lock)."""
+
+    def __init__(self, config: MapperConfig) -> None:
+        super().__init__(config)
+        self.guard = threading.Lock()
+
+
+@pytest.mark.usefixtures("released")
+def test_a_map_that_cannot_be_copied_still_integrates_and_answers(caplog):
+    cfg = MapperConfig()
+    cfg.node.read_view_hold = 30.0
+    access = MapAccess(
+        cfg, mapper=Mapper(cfg, memory=_UncopyableMemory(cfg)), tf=TransformBuffer(), tf_lock=threading.RLock()
+    )
+    for i in range(FRAMES):
+        access.query(POINTS[:1])
+        access.integrate(ROOM.observation(i, FRAMES))
+    assert access.mapper.frames == FRAMES
+    assert _same(access.query(POINTS), _map_after(FRAMES))
+    assert access.read_counts().views == 0
+    assert "copying the map for its readers failed" in caplog.text
