@@ -18,7 +18,8 @@ the HierarchicalMemory. Reported per run:
 - integrate ms per observation, mean, median and p95, of both; with ``--plot``, a figure of ms per
   observation against observations (running median) for every building, both memories;
 - level of detail (``lod_*``, hierarchical only): the whole building at ``hierarchy.lod_voxel`` read from
-  the summaries of inactive submaps, exact at that resolution, and exact at 0.05 m (best of 2 each), and
+  the summaries of inactive submaps (the first query, which recomputes the summaries gone stale, and the
+  best of 2 after it), exact at that resolution, and exact at 0.05 m (best of 2 each), and
   the IoU of the occupied cells of the summary answer against the exact 0.05 m answer max-pooled to
   ``lod_voxel`` (a cell is occupied when any of its fine cells is).
 """
@@ -300,6 +301,8 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
 
 LOD_FINE = 0.05
 """Resolution (m) of the exact fine answer the level-of-detail answer is scored against."""
+LOD_OFF_LATTICE = np.array([0.02, 0.02, 0.02])
+"""Shift (m) of the box that also scores the level-of-detail answer off the summaries' sample lattice."""
 
 
 def _level_of_detail(hier: HierarchicalMemory, lo: np.ndarray, hi: np.ndarray) -> dict[str, Any]:
@@ -312,6 +315,10 @@ def _level_of_detail(hier: HierarchicalMemory, lo: np.ndarray, hi: np.ndarray) -
     k = max(1, round(v / LOD_FINE))
     coarse = hier.query_box(lo, hi, v, exact=True)[0]
     hi = lo + np.asarray(coarse) * v
+    refresh_integrate = hier.hierarchy_stats()["lod_refresh_ms"]
+    # The first level-of-detail query recomputes the summaries gone stale while integrating (lod_refresh:
+    # query), the next ones find them current.
+    t_first = _time(lambda: hier.query_box(lo, hi, v))[0]
     t_lod, t_exact, t_fine = [], [], []
     for _ in range(2):
         t_lod.append(_time(lambda: hier.query_box(lo, hi, v))[0])
@@ -330,10 +337,18 @@ def _level_of_detail(hier: HierarchicalMemory, lo: np.ndarray, hi: np.ndarray) -
         union = int(np.count_nonzero(a | b))
         return float(np.count_nonzero(a & b)) / union if union else float("nan")
 
+    # The same box moved off the summaries' sample lattice: the exact answer samples other points.
+    off = lo + LOD_OFF_LATTICE
+    _, r_lod_off = hier.query_box(off, off + np.asarray(shape) * v, v)
+    _, r_fine_off = hier.query_box(off, off + np.asarray(shape) * v, LOD_FINE, exact=True)
+    fine_off = (r_fine_off.state == STATE_OCCUPIED).reshape(fshape)[: nx * k, : ny * k, : nz * k]
+    pooled_off = fine_off.reshape(nx, k, ny, k, nz, k).any(axis=(1, 3, 5)).ravel()
     best_lod, best_exact, best_fine = min(t_lod), min(t_exact), min(t_fine)
     hs = hier.hierarchy_stats()
     return {
         "lod_voxel": v,
+        "lod_refresh": hier.config.hierarchy.lod_refresh,
+        "lod_first_query_ms": round(t_first, 1),
         "lod_query_ms": round(best_lod, 1),
         "lod_exact_query_ms": round(best_exact, 1),
         "lod_fine_query_ms": round(best_fine, 1),
@@ -342,11 +357,14 @@ def _level_of_detail(hier: HierarchicalMemory, lo: np.ndarray, hi: np.ndarray) -
         "lod_iou_pooled": round(iou(occ_lod, pooled), 4),
         "lod_iou_exact": round(iou(occ_lod, occ_exact), 4),
         "lod_exact_iou_pooled": round(iou(occ_exact, pooled), 4),
+        "lod_iou_pooled_off_lattice": round(iou(r_lod_off.state == STATE_OCCUPIED, pooled_off), 4),
+        "lod_box_phase_m": [round(float(x), 4) for x in np.mod(lo, LOD_FINE)],
         "lod_state_agree": round(float(np.mean(r_lod.state == r_exact.state)), 4),
         "lod_occupied_cells": int(np.count_nonzero(occ_lod)),
         "lod_pooled_occupied_cells": int(np.count_nonzero(pooled)),
         "lod_mb": round(hs["lod_bytes"] / 1e6, 2),
-        "lod_refresh_ms_per_obs": round(hs["lod_refresh_ms"] / max(hier.frames, 1), 2),
+        "lod_refresh_ms_per_obs": round(refresh_integrate / max(hier.frames, 1), 2),
+        "lod_refresh_ms_first_query": round(hs["lod_refresh_ms"] - refresh_integrate, 1),
     }
 
 
@@ -365,10 +383,12 @@ _COLUMNS = [
 
 
 _LOD_COLUMNS = [
-    ("building", "building"), ("lod_query_ms", "lod q ms"), ("lod_exact_query_ms", "exact q ms"),
+    ("building", "building"), ("lod_first_query_ms", "lod first q ms"), ("lod_query_ms", "lod q ms"),
+    ("lod_exact_query_ms", "exact q ms"),
     ("lod_fine_query_ms", f"{LOD_FINE} q ms"), ("lod_ratio_fine", "lod / fine"),
     ("lod_exact_ratio_fine", "exact / fine"), ("lod_iou_pooled", "IoU vs pooled"),
-    ("lod_exact_iou_pooled", "exact IoU vs pooled"), ("lod_mb", "lod MB"),
+    ("lod_exact_iou_pooled", "exact IoU vs pooled"), ("lod_iou_pooled_off_lattice", "IoU off lattice"),
+    ("lod_mb", "lod MB"),
     ("lod_refresh_ms_per_obs", "refresh ms/obs"),
 ]  # fmt: skip
 

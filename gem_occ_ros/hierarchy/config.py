@@ -124,6 +124,14 @@ class HierarchyConfig(ConfigSection):
         min=0.0,
         max=2.0,
     )
+    lod_refresh: str = param(
+        "query",
+        "When stale summaries (of inactive submaps changed since) are recomputed: query = before the next "
+        "level-of-detail box query or save (integrating pays nothing; a query pays for what changed since the "
+        "last one, and a summary a read view computed is kept by the map); observation = at the end of every "
+        "observation (queries never wait; about 50 ms per observation on a 27-room building)",
+        choices=("query", "observation"),
+    )
     lod_queries: bool = param(
         True,
         "Box queries at a resolution >= lod_voxel answer inactive submaps from their summaries (the local "

@@ -129,7 +129,7 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
         k = s.hcfg.deactivate_per_frame
         deactivate(s, *(expired[:k] if k > 0 else expired))
     enforce_budget(s)
-    lod.refresh(s)
+    lod.after_observation(s)
     ms["hierarchy"] = _lap(t)
     ms["total"] = sum(ms.values())
     st.num_gaussians = s.num_gaussians

@@ -5,12 +5,16 @@ Gaussians and free voxels, nothing of its neighbours) on fine samples of ``lod_v
 ``hierarchy.lod_voxel`` voxels. Whatever changes an inactive submap marks it: re-encoding it
 (``paging.store_inactive``: leaving the cache, a re-segmentation filing Gaussians into it or moving them
 out, coarsening) marks all of it, a glimpse (carving or fusing in place) or filing free voxels marks the box
-they change. :func:`refresh` recomputes what is marked (the marked box only, unless the submap's content
-outgrew its grid), at the end of every observation and before a level-of-detail query or a save.
+they change, and gives its content a new token. :func:`refresh` recomputes what is marked (the marked box
+only, unless the submap's content outgrew its grid) before a level-of-detail query or a save, and at the
+end of every observation with ``lod_refresh: observation``. A summary is never changed once built, so
+copies of a memory (the node's read views) share it; what a copy computes goes to a shelf shared with the
+memory it was copied from, which takes it at the end of its next observation (same submap, same token).
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -22,7 +26,10 @@ from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.hierarchy.summary import LodSummary, sub_cells
 
-__all__ = ["build", "gaussian_reach", "mark", "refresh", "sample_step"]
+__all__ = ["after_observation", "build", "gaussian_reach", "mark", "refresh", "sample_step"]
+
+_TOKENS = itertools.count(1)
+"""Tokens of submap contents, unique in the process (so copies of a memory that diverge never share one)."""
 
 FINE_CHUNK = 2_000_000
 """Fine samples evaluated at once while building a summary (bounds the memory of the box sums)."""
@@ -42,40 +49,67 @@ def gaussian_reach(s: HierarchyState) -> float:
 
 def mark(sm: Submap, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> None:
     """Mark submap ``sm``'s summary stale in the box [lo, hi] (m), or all of it (no box)."""
-    if lo is None or hi is None:
-        sm.lod = None
+    whole = lo is None or hi is None or sm.lod is None or (sm.lod_token != 0 and sm.lod_dirty is None)
+    sm.lod_token = next(_TOKENS)
+    if whole:
         sm.lod_dirty = None
         return
-    if sm.lod is None:
-        return  # all of it is rebuilt anyway
     box = np.stack([np.asarray(lo, np.float64), np.asarray(hi, np.float64)])
     if sm.lod_dirty is not None:
         box = np.stack([np.minimum(box[0], sm.lod_dirty[0]), np.maximum(box[1], sm.lod_dirty[1])])
     sm.lod_dirty = box
 
 
-def refresh(s: HierarchyState) -> None:
-    """Recompute every inactive submap's summary where it is marked stale (nothing when ``lod_voxel`` is 0)."""
+def after_observation(s: HierarchyState) -> None:
+    """At the end of an observation: with ``lod_refresh: observation`` recompute every stale summary, else
+    only take the ones a copy of this memory (a read view) computed."""
+    refresh(s, compute=s.hcfg.lod_refresh == "observation")
+    # The shelf keeps what a copy may still take: summaries of content still pending here.
+    s.lod_shelf.keep({(i, sm.lod_token) for i, sm in s.submaps.items() if sm.lod_token})
+
+
+def refresh(s: HierarchyState, *, compute: bool = True) -> None:
+    """Make every inactive submap's summary current: one a copy of this memory computed for the same content
+    is taken from the shared shelf, the others recomputed where stale (unless not ``compute``). Nothing when
+    ``lod_voxel`` is 0."""
     if s.hcfg.lod_voxel <= 0:
         return
     t = time.perf_counter()
-    for _, sm in sorted(s.submaps.items()):
-        if sm.active or (sm.lod is not None and sm.lod_dirty is None):
+    for sid, sm in sorted(s.submaps.items()):
+        if sm.active or (sm.lod is not None and not sm.lod_token):
             continue
-        origin, shape = _extent(s, sm)
-        sub, _ = sample_step(s)
-        lod = sm.lod
-        if lod is None or lod.voxel != s.hcfg.lod_voxel or lod.sub != sub or not lod.contains(origin, shape):
-            sm.lod = build(s, sm)
-        elif sm.lod_dirty is not None:
-            v = lod.voxel
-            top = lod.origin + np.asarray(lod.shape)
-            a = np.clip(np.floor(sm.lod_dirty[0] / v).astype(np.int64), lod.origin, top)
-            b = np.clip(np.ceil(sm.lod_dirty[1] / v).astype(np.int64), lod.origin, top)
-            if np.all(b > a):
-                _compute(s, sm, lod, a, b)
-        sm.lod_dirty = None
+        key = (sid, sm.lod_token)
+        got = s.lod_shelf.get(key) if sm.lod_token else None
+        if got is None and compute:
+            got = _recompute(s, sm)
+            if sm.lod_token:
+                s.lod_shelf.put(key, got)
+        if got is not None:
+            sm.lod, sm.lod_dirty, sm.lod_token = got, None, 0
     s.lod_ms += (time.perf_counter() - t) * 1e3
+
+
+def _recompute(s: HierarchyState, sm: Submap) -> LodSummary:
+    """The current summary of stale ``sm``: its marked box recomputed on a copy, or all of it."""
+    origin, shape = _extent(s, sm)
+    sub, _ = sample_step(s)
+    lod = sm.lod
+    if (
+        lod is None
+        or sm.lod_dirty is None
+        or lod.voxel != s.hcfg.lod_voxel
+        or lod.sub != sub
+        or not lod.contains(origin, shape)
+    ):
+        return build(s, sm)
+    v = lod.voxel
+    top = lod.origin + np.asarray(lod.shape)
+    a = np.clip(np.floor(sm.lod_dirty[0] / v).astype(np.int64), lod.origin, top)
+    b = np.clip(np.ceil(sm.lod_dirty[1] / v).astype(np.int64), lod.origin, top)
+    out = lod.copy()
+    if np.all(b > a):
+        _compute(s, sm, out, a, b)
+    return out
 
 
 def build(s: HierarchyState, sm: Submap) -> LodSummary:

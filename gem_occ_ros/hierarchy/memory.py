@@ -123,7 +123,7 @@ class HierarchicalMemory:
     def resegment(self) -> None:
         """Re-segment the explored space into rooms now; carry ids over, split / merge, move Gaussians."""
         resegment.resegment(self.shared)
-        lod.refresh(self.shared)
+        lod.after_observation(self.shared)
 
     # ------------------------------------------------------------------ reads
     def query(self, points: np.ndarray) -> QueryResult:

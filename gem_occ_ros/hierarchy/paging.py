@@ -42,7 +42,8 @@ def activate(s: HierarchyState, sid: int) -> None:
     sm.gaussians = None
     sm.free = None
     sm.wall_ijk = np.zeros((0, 3), np.int32)
-    lod.mark(sm)  # an active submap is answered exactly: no summary while in the cache
+    lod.mark(sm)
+    sm.lod = None  # an active submap is answered exactly: no summary while in the cache
 
 
 def deactivate(s: HierarchyState, *ids: int) -> None:

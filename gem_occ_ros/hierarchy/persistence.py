@@ -96,9 +96,12 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
                 sm.wall_ijk = arrays[f"hier_s{sid}_wall"]
                 if s.hcfg.lod_voxel > 0 and isinstance(d.get("lod"), dict):
                     prefix = f"hier_l{sid}_"
-                    sm.lod = LodSummary.from_file(
+                    got = LodSummary.from_file(
                         d["lod"], {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
                     )
+                    # One of another voxel (or sampling) is rebuilt below.
+                    if (got.voxel, got.sub) == (s.hcfg.lod_voxel, lod.sample_step(s)[0]):
+                        sm.lod = got
             if f"hier_sf{sid}_keys" in arrays:
                 sm.free = CompactFree(
                     arrays[f"hier_sf{sid}_keys"],

@@ -34,6 +34,7 @@ from gem_occ_ros.hierarchy.config import HierarchyConfig
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.segmentation import Segmentation
 from gem_occ_ros.hierarchy.submap import Submap
+from gem_occ_ros.hierarchy.summary import LodShelf
 
 __all__ = ["Event", "HierarchyState"]
 
@@ -69,6 +70,7 @@ class HierarchyState:
         events: What happened to submaps, in order (for diagnostics and tests).
         offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
         lod_ms: Wall time (ms) spent refreshing level-of-detail summaries so far.
+        lod_shelf: Summaries computed by this memory or its copies (shared with them).
     """
 
     cfg: CoreConfig
@@ -94,6 +96,7 @@ class HierarchyState:
     events: list[Event] = field(default_factory=list)
     offload_tmp: tempfile.TemporaryDirectory[str] | None = None
     lod_ms: float = 0.0
+    lod_shelf: LodShelf = field(default_factory=LodShelf)
 
     @classmethod
     def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:

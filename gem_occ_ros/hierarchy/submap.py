@@ -34,8 +34,10 @@ class Submap:
         floor_level: Storey index.
         created: Observation index it was created at.
         compacted_stamp: Latest Gaussian stamp at its last compaction (Gaussians updated later are new to it).
-        lod: Its level-of-detail summary while inactive (None while active, or until built: ``hierarchy.lod``).
-        lod_dirty: (2, 3) box (m) where the summary is stale, None when it is current.
+        lod: Its level-of-detail summary while inactive (None while active or until built; stale while
+            ``lod_token``: ``hierarchy.lod``).
+        lod_dirty: (2, 3) box (m) where ``lod`` is stale (None: all of it, when ``lod_token``).
+        lod_token: Token of its content since the summary went stale (0: the summary is current).
     """
 
     id: int
@@ -54,6 +56,7 @@ class Submap:
     compacted_stamp: float = -np.inf
     lod: LodSummary | None = None
     lod_dirty: np.ndarray | None = None
+    lod_token: int = 0
 
     @property
     def active(self) -> bool:

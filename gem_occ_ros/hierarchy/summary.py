@@ -10,6 +10,7 @@ query at any offset and any resolution >= ``lod_voxel`` pool the samples that fa
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,7 +19,7 @@ import numpy as np
 from gem_occ_ros.errors import MapFormatError
 from gem_occ_ros.labels import STATE_FREE, STATE_OCCUPIED
 
-__all__ = ["MAX_SUB", "LodSummary", "sub_cells"]
+__all__ = ["MAX_SUB", "LodShelf", "LodSummary", "sub_cells"]
 
 MAX_SUB = 4
 """Most fine samples per axis of a coarse voxel (4^3 = 64 bits of the occupied mask)."""
@@ -65,6 +66,15 @@ class LodSummary:
         n = int(np.prod(shape))
         arrays = {k: np.zeros(n, _DTYPES[k]) for k in _FIELDS}
         return cls(voxel, sub, np.asarray(origin, np.int64).reshape(3), shape, **arrays)
+
+    def __deepcopy__(self, memo: dict[int, object]) -> LodSummary:
+        # A summary is never changed once built (a refresh builds a new one): copies of a memory share it.
+        return self
+
+    def copy(self) -> LodSummary:
+        """A summary with arrays of its own (to be written into)."""
+        arrays = {k: getattr(self, k).copy() for k in _FIELDS}
+        return LodSummary(self.voxel, self.sub, self.origin.copy(), self.shape, **arrays)
 
     @property
     def lo(self) -> np.ndarray:
@@ -143,3 +153,33 @@ class LodSummary:
 
     def memory_bytes(self) -> int:
         return int(sum(getattr(self, k).nbytes for k in _FIELDS))
+
+
+class LodShelf:
+    """Summaries computed by a memory or by any copy of it (the node's read views), by (submap id, token of
+    the submap's content): a summary a read view computed is taken by the memory it was copied from.
+    Copies of a memory share one shelf (thread-safe)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._items: dict[tuple[int, int], LodSummary] = {}
+
+    def __deepcopy__(self, memo: dict[int, object]) -> LodShelf:
+        return self
+
+    def get(self, key: tuple[int, int]) -> LodSummary | None:
+        with self._lock:
+            return self._items.get(key)
+
+    def put(self, key: tuple[int, int], summary: LodSummary) -> None:
+        with self._lock:
+            self._items[key] = summary
+
+    def keep(self, keys: set[tuple[int, int]]) -> None:
+        """Drop every summary but those of ``keys``."""
+        with self._lock:
+            self._items = {k: v for k, v in self._items.items() if k in keys}
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)

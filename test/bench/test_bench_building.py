@@ -30,3 +30,8 @@ def test_bench_building_reports_both_memories_on_the_same_evidence(tmp_path):
     for key in ("local_query_ms_flat", "local_query_ms_hier", "building_query_ms_flat", "building_query_ms_hier",
                 "integrate_p95_ms_flat", "integrate_p95_ms_hier"):  # fmt: skip
         assert row[key] > 0
+    # Level of detail: the summaries' answer of the whole building against the exact fine one, pooled.
+    assert "IoU vs pooled" in proc.stdout
+    assert row["lod_exact_iou_pooled"] == 1.0  # the exact coarse answer is the fine one max-pooled
+    assert row["lod_iou_pooled"] >= 0.9 and row["lod_mb"] > 0
+    assert row["lod_query_ms"] > 0 and row["lod_fine_query_ms"] > 0

@@ -49,6 +49,7 @@ def _same_summary(a, b) -> bool:
 def _current(mem: HierarchicalMemory) -> bool:
     """Every inactive submap's summary equals one built from scratch from what it holds now."""
     s = mem.shared
+    lod.refresh(s)
     inactive = [sm for sm in s.submaps.values() if not sm.active]
     return bool(inactive) and all(sm.lod is not None and _same_summary(sm.lod, lod.build(s, sm)) for sm in inactive)
 
@@ -105,6 +106,34 @@ def test_summaries_are_current_after_a_loop_of_leaving_and_reentering_rooms(mapp
     mem = mapped_loop[0]
     assert _current(mem)
     assert mem.hierarchy_stats()["lod_bytes"] > 0
+
+
+def test_summaries_refreshed_every_observation_are_current_after_each(loop_evidence):
+    evs, _ = loop_evidence
+    mem = HierarchicalMemory(small_config(lod_refresh="observation"))
+    for ev in evs:
+        mem.integrate([ev])
+        assert all(sm.lod is not None and sm.lod_token == 0 for sm in mem.shared.submaps.values() if not sm.active)
+    assert mem.shared.lod_ms > 0 and _current(mem)
+
+
+def test_a_summary_a_read_view_computes_is_kept_by_the_map(all_inactive, room_scene):
+    from gem_occ_ros.mapper import Mapper
+
+    mem = all_inactive
+    s = mem.shared
+    sid = next(iter(s.submaps))
+    lod.mark(s.submaps[sid])  # stale: the next level-of-detail query recomputes it
+    mapper = Mapper(mem.config, predictor=object(), memory=mem)
+    view = mapper.read_view()
+    lo, hi = room_scene.bounds(margin=0.1)
+    _, r_view = view.query_box(lo, hi, 0.2)
+    assert s.submaps[sid].lod_token != 0
+    lod.refresh(s, compute=False)  # what the map does at the end of an observation
+    assert s.submaps[sid].lod_token == 0
+    assert s.submaps[sid].lod is view.memory.shared.submaps[sid].lod
+    _, r = mapper.query_box(lo, hi, 0.2)
+    assert all(np.array_equal(getattr(r, f), getattr(r_view, f)) for f in FIELDS)
 
 
 def test_a_glimpse_that_carves_an_inactive_submap_changes_its_summary():
