@@ -85,6 +85,7 @@ gem_occ:
       offload_dir: ""              # empty = a temporary folder
       query_margin: 0.15           # m: queries visit submaps whose bounds + margin contain them
       lod_voxel: 0.2               # m: level-of-detail summary voxel of inactive submaps (0 = none)
+      lod_refresh: query           # query | observation: when stale summaries are recomputed
       lod_queries: true            # box queries at resolution >= lod_voxel read inactive submaps from it
     node:
       queue_size: 4                # frames waiting for the worker
