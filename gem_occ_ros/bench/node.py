@@ -7,7 +7,8 @@ worker off the CPU) and the query latency while integrating and idle, as a table
 
 A query's latency is the service round trip (request serialization, DDS, rclpy's deserialization of the
 points, the node's handler, the response back): the request is built once, as a caller with a fixed set of
-probe points does; building it (2,000 geometry_msgs/Point objects) is reported on its own.
+probe points does, with the points packed in ``points_xyz``; building it is reported on its own, and the
+same points sent as ``geometry_msgs/Point`` objects are timed idle beside it.
 """
 
 from __future__ import annotations
@@ -109,6 +110,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             build_ms = 1e3 * (time.perf_counter() - t0)
 
             one_point = client.points_request(query_pts[:1])
+            # The same points as geometry_msgs/Point objects, which rclpy converts one by one: what a caller
+            # gains from points_xyz.
+            as_objects = client.points_request(query_pts, packed=False)
 
             def timed_query(req: Any = request) -> tuple[float, bool]:
                 t0 = time.perf_counter()
@@ -146,8 +150,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             time.sleep(0.6)
             idle: list[float] = []
             idle_one: list[float] = []  # the per-call cost whatever the size: the floor under the 2,000 points
+            idle_objects: list[float] = []
             # The 2,000-point calls last: the handler's parts in the diagnostics are those of its last 20 calls.
-            for req, out in ((one_point, idle_one), (request, idle)):
+            for req, out in ((one_point, idle_one), (as_objects, idle_objects), (request, idle)):
                 for _ in range(args.idle_queries):
                     dt, ok = timed_query(req)
                     out.append(dt)
@@ -157,6 +162,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             d = dict(client.diagnostics)
             answer = client.query(request)
             request_ser, request_de = serialization_ms(request)
+            objects_ser, objects_de = serialization_ms(as_objects)
             answer_ser, answer_de = serialization_ms(answer)
         finally:
             if client is not None:
@@ -207,6 +213,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "idle_query_ms_p50": float(np.percentile(idle_lat, 50)),
         "idle_query_ms_p95": float(np.percentile(idle_lat, 95)),
         "idle_one_point_ms_p50": float(np.median(np.array(idle_one) * 1e3)) if idle_one else 0.0,
+        "idle_point_objects_ms_p50": float(np.median(np.array(idle_objects) * 1e3)) if idle_objects else 0.0,
         "query_parts_ms_idle": family(d, "query_ms_mean"),
         "query_request_build_ms": build_ms,
         "rclpy_ms": {
@@ -214,6 +221,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "request_deserialize": request_de,
             "response_serialize": answer_ser,
             "response_deserialize": answer_de,
+            "point_objects_serialize": objects_ser,
+            "point_objects_deserialize": objects_de,
         },
         "gil_wait_ms_integrating": family(d_load, "gil_wait_ms"),
         "gil_wait_ms_idle": family(d, "gil_wait_ms"),
@@ -259,6 +268,7 @@ def _table(r: dict[str, Any]) -> str:
         ),
         ("  in the handler (ms, mean)", _parts(r["query_parts_ms_idle"])),
         ("query 1 pt idle p50 (ms)", f"{r['idle_one_point_ms_p50']:.1f}"),
+        (f"query {r['query_points']} pts as Point[] idle p50 (ms)", f"{r['idle_point_objects_ms_p50']:.1f}"),
         ("  request build, once (ms)", f"{r['query_request_build_ms']:.1f}"),
         ("  rclpy (de)serialization (ms)", _parts(r["rclpy_ms"])),
         (

@@ -5,6 +5,7 @@ Used by the integration tests and ``gem-occ bench node``; spins its own executor
 
 from __future__ import annotations
 
+import array
 import threading
 import time
 from collections import deque
@@ -229,13 +230,27 @@ class GemOccClient:
         return future.result()
 
     @staticmethod
-    def points_request(points: np.ndarray, *, frame_id: str = "", stamp: float | None = None) -> QueryOccupancy.Request:
-        """A query_occupancy request for explicit points (build once, call with :meth:`query` many times)."""
+    def points_request(
+        points: np.ndarray, *, frame_id: str = "", stamp: float | None = None, packed: bool = True
+    ) -> QueryOccupancy.Request:
+        """A query_occupancy request for explicit points (build once, call with :meth:`query` many times).
+
+        Args:
+            points: (N, 3) points.
+            frame_id: Their frame (empty: the map frame).
+            stamp: Their time (for a frame other than the map frame), seconds.
+            packed: Send them in ``points_xyz`` (one float64 block); False: as ``geometry_msgs/Point`` objects,
+                which rclpy converts one by one on both sides.
+        """
         req = QueryOccupancy.Request()
         req.header.frame_id = frame_id
         if stamp is not None:
             req.header.stamp = ma.sec_to_stamp(stamp)
-        req.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(points, float).reshape(-1, 3).tolist()]
+        xyz = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if packed:
+            req.points_xyz = array.array("d", xyz.tobytes())
+        else:
+            req.points = [Point(x=x, y=y, z=z) for x, y, z in xyz.tolist()]
         return req
 
     def query(self, request: QueryOccupancy.Request) -> QueryOccupancy.Response:

@@ -79,6 +79,18 @@ def _clear_query(res: QueryOccupancy.Response) -> None:
     res.state, res.label, res.p_occ, res.label_prob = _u8([]), _u8([]), _f32([]), _f32([])
 
 
+def _point_count(req: QueryOccupancy.Request) -> int:
+    """Points the request asks for, given as ``points`` or packed in ``points_xyz`` (not both)."""
+    n_msg, n_packed = len(req.points), len(req.points_xyz)
+    if n_msg and n_packed:
+        raise InputError(
+            f"points ({n_msg}) and points_xyz ({n_packed} values): give the points in one of the two, not both"
+        )
+    if n_packed % 3:
+        raise InputError(f"points_xyz: {n_packed} values is not a multiple of 3 (x, y, z of each point)")
+    return n_msg or n_packed // 3
+
+
 def _count(n: int) -> str:
     """``n`` in full, or its order of magnitude when it is astronomical (box counts are exact big ints)."""
     return str(n) if n < 10**12 else f"~1e{len(str(n)) - 1}"
@@ -145,12 +157,15 @@ class MapServices:
     def _query(self, req: QueryOccupancy.Request, res: QueryOccupancy.Response) -> None:
         frame = str(req.header.frame_id)
         stamp = ma.stamp_to_ns(req.header.stamp)
-        n = len(req.points)
         t0 = time.perf_counter()
+        n = _point_count(req)
         if n:
             if n > self.max_query_cells:
                 raise InputError(f"{n} points exceed the limit of {self.max_query_cells} (node.max_query_cells)")
-            pts = np.array(list(map(_XYZ, req.points)), dtype=np.float64).reshape(-1, 3)
+            if req.points:
+                pts = np.array(list(map(_XYZ, req.points)), dtype=np.float64).reshape(-1, 3)
+            else:
+                pts = np.asarray(req.points_xyz, dtype=np.float64).reshape(-1, 3)
             if not np.all(np.isfinite(pts)):
                 raise InputError("points: contain NaN or inf")
             t1 = time.perf_counter()
