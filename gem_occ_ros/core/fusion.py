@@ -51,7 +51,7 @@ class FuseStats:
 _MATCH_BLOCK = 256  # evidences per parallel task; neighbouring pixels mostly search the same hash cells
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _match(
     ev_mu: np.ndarray, mu: np.ndarray, prec: np.ndarray, keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray,
     inv_cell: float, radius2: float, tau_m: float,
@@ -101,7 +101,7 @@ def _match(
     return target
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _group(labels: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
     # Stable counting sort: members of group g are order[starts[g]:starts[g+1]], in input order.
     starts = np.zeros(n_groups + 1, dtype=np.int64)
@@ -120,7 +120,7 @@ def _group(labels: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
     return order, starts
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _fuse_groups(
     order: np.ndarray, starts: np.ndarray, dest: np.ndarray, has_prior: bool, ev_mu: np.ndarray, ev_cov: np.ndarray,
     ev_prob: np.ndarray, ev_eta: np.ndarray,
@@ -213,7 +213,7 @@ def _fuse_groups(
         stamp[j] = now
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _bin_unmatched(ev_mu: np.ndarray, target: np.ndarray, inv_vox: float) -> tuple[np.ndarray, int]:
     # Group id per unmatched evidence, numbered in order of first appearance (pixel order): deterministic.
     m = ev_mu.shape[0]

@@ -68,7 +68,7 @@ def _invert_row(cov: np.ndarray, i: int, out: np.ndarray) -> None:
         out[i, k] = r[k]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def precisions(cov: np.ndarray) -> np.ndarray:
     """(N, 6) float64 inverse covariances of (N, 6) covariances."""
     n = cov.shape[0]
@@ -78,7 +78,7 @@ def precisions(cov: np.ndarray) -> np.ndarray:
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def precisions_at(cov: np.ndarray, out: np.ndarray, idx: np.ndarray) -> None:
     """out[i] = inverse of cov[i] for i in ``idx`` (the arithmetic of ``precisions``, so bit-identical).
 

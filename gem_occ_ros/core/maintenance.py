@@ -74,7 +74,7 @@ def _row_sum(prob: np.ndarray, g: int) -> float:
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _merge(
     visit: np.ndarray, dead: np.ndarray, mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray,
     weight: np.ndarray, count: np.ndarray, free_count: np.ndarray, stamp: np.ndarray,

@@ -50,7 +50,7 @@ def near_pair(f: float, r: float) -> tuple[int, int]:
     return lo, hi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def unpack_key(key: int) -> tuple[int, int, int]:
     """Inverse of ``cell_key``."""
     return ((key >> 42) & _MASK21) - _OFF, ((key >> 21) & _MASK21) - _OFF, (key & _MASK21) - _OFF
@@ -62,7 +62,7 @@ def pack_keys(ijk: np.ndarray) -> np.ndarray:
     return ((c[:, 0] + _OFF) & _MASK21) << 42 | ((c[:, 1] + _OFF) & _MASK21) << 21 | ((c[:, 2] + _OFF) & _MASK21)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def key_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(min, max) cell indices (3,) int64 over packed ``keys`` (at least one), without unpacking them all."""
     lo = np.full(3, np.iinfo(np.int64).max, dtype=np.int64)
@@ -89,7 +89,7 @@ def _hash(key: int, mask: int) -> int:
     return int(np.int64(h & np.uint64(mask)))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def find_slot(keys: np.ndarray, key: int) -> int:
     """Slot holding ``key``, or -1 when absent."""
     mask = keys.shape[0] - 1
@@ -103,7 +103,7 @@ def find_slot(keys: np.ndarray, key: int) -> int:
         i = (i + 1) & mask
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def insert_slot(keys: np.ndarray, key: int) -> tuple[int, bool]:
     """Slot of ``key``, claiming an empty one if absent. Returns (slot, was_new). The table must not be full."""
     mask = keys.shape[0] - 1
@@ -118,7 +118,7 @@ def insert_slot(keys: np.ndarray, key: int) -> tuple[int, bool]:
         i = (i + 1) & mask
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def new_table(capacity: int) -> np.ndarray:
     """An empty key array with at least ``capacity`` slots (rounded up to a power of two, >= 16)."""
     cap = 16
@@ -127,7 +127,7 @@ def new_table(capacity: int) -> np.ndarray:
     return np.full(cap, EMPTY_KEY, dtype=np.int64)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _rehash(old_keys: np.ndarray, old_vals: np.ndarray, new_keys: np.ndarray, new_vals: np.ndarray) -> None:
     for s in range(old_keys.shape[0]):
         k = old_keys[s]

@@ -46,7 +46,7 @@ FIELDS: dict[str, tuple[tuple[int, ...], type]] = {
 """Per-Gaussian arrays: name -> (trailing shape, dtype)."""
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _link(
     mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, start: int, stop: int,
     inv_cell: float,
@@ -61,7 +61,7 @@ def _link(
         heads[s] = g
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _count_new_cells(mu: np.ndarray, keys: np.ndarray, start: int, stop: int, inv_cell: float) -> int:
     # Upper bound on the cells the table must take (duplicates among the new ones are counted twice).
     c = 0
@@ -74,7 +74,7 @@ def _count_new_cells(mu: np.ndarray, keys: np.ndarray, start: int, stop: int, in
     return c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _relink(
     mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, moved: np.ndarray,
     inv_cell: float,
