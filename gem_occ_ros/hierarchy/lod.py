@@ -75,9 +75,10 @@ def refresh(s: HierarchyState, *, compute: bool = True) -> None:
     if s.hcfg.lod_voxel <= 0:
         return
     t = time.perf_counter()
+    grid = (s.hcfg.lod_voxel, sample_step(s)[0])
     for sid, sm in sorted(s.submaps.items()):
-        if sm.active or (sm.lod is not None and not sm.lod_token):
-            continue
+        if sm.active or (sm.lod is not None and not sm.lod_token and (sm.lod.voxel, sm.lod.sub) == grid):
+            continue  # current (a summary of another voxel, after a change of the settings, is rebuilt)
         key = (sid, sm.lod_token)
         got = s.lod_shelf.get(key) if sm.lod_token else None
         if got is None and compute:

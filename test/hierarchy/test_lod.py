@@ -243,3 +243,15 @@ def test_offloaded_submaps_keep_their_summaries(all_inactive, tmp_path, room_sce
     assert mem.memory_bytes() >= lod_bytes  # counted in the resident memory
     _, after = mem.query_box(lo, hi, 0.2)
     assert all(np.array_equal(getattr(after, f), getattr(before, f)) for f in FIELDS)
+
+
+def test_a_changed_lod_voxel_rebuilds_the_summaries(all_inactive, room_scene):
+    mem = all_inactive
+    s = mem.shared
+    s.hcfg = dataclasses.replace(s.hcfg, lod_voxel=0.4)
+    lo, hi = room_scene.bounds(margin=0.1)
+    _, r = mem.query_box(lo, hi, 0.4)
+    assert all(sm.lod.voxel == 0.4 for sm in s.submaps.values())
+    _, exact = mem.query_box(lo, hi, 0.4, exact=True)
+    occ, occ_exact = r.state == STATE_OCCUPIED, exact.state == STATE_OCCUPIED
+    assert np.count_nonzero(occ_exact) > 100 and _iou(occ, occ_exact) > 0.8
