@@ -187,8 +187,9 @@ def splat_gaussian(
     here, the hierarchy's compact submaps): ``(ex, ey, ez)`` the cutoff half-extents of its cell-widened
     covariance (``cell_variance``), ``pw`` that covariance's precision and ``p`` its own (upper triangles),
     ``prob`` its class distribution. The cell sums (``logp``, ``wsum``, ``sem``) take kappa of the widened
-    covariance at the cell centre; ``logp_c`` kappa of its own (the cell centre as a point) in the cells whose
-    slab across the Gaussian's thinnest world axis holds its centre (strictly inside the two faces).
+    covariance at the cell centre; ``logp_c`` (the sums of part-free cells) takes the same kappa only in the
+    cells whose slab across the Gaussian's thinnest world axis holds its centre (strictly inside the two faces).
+    ``p`` (its own precision) picks that axis.
     """
     # Cell centres bmin + (i + 0.5) res inside [mu - ext, mu + ext].
     a0 = max(int(np.ceil((mx - ex - bmin[0]) / res - 0.5)), i_lo)
@@ -202,9 +203,9 @@ def splat_gaussian(
     if b0 > b1 or c0 > c1:
         return
     n_c = prob.shape[0]
-    # The centre sums take a Gaussian only in the cells whose slab across its thinnest world axis (largest
+    # The part-free sums take a Gaussian only in the cells whose slab across its thinnest world axis (largest
     # precision) holds its centre: a surface lying on a cell face (a Gaussian centred on it) belongs to the
-    # cell behind, not to the part-free cell whose centre its tail reaches.
+    # cell behind, not to the part-free cell its tail reaches.
     axis = 0 if p[0] >= p[3] and p[0] >= p[5] else (1 if p[3] >= p[5] else 2)
     h = 0.5 * res - _FACE_TOL
     for i in range(a0, a1 + 1):
@@ -221,11 +222,9 @@ def splat_gaussian(
                     wsum[idx] += kap
                     for c in range(n_c):
                         sem[idx, c] += kap * prob[c]
-                    # The widened precision is the smaller: m >= mw, so this is inside the widened cutoff.
                     dn = dx if axis == 0 else (dy if axis == 1 else dz)
-                    m = quad6(p, dx, dy, dz)
-                    if m < cutoff2 and abs(dn) < h:
-                        logp_c[idx] += math.log1p(-pi_g * math.exp(-0.5 * m))
+                    if abs(dn) < h:
+                        logp_c[idx] += math.log1p(-kap)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -277,8 +276,8 @@ def reach_cells(x_min: float, x_max: float, bmin_x: float, resolution: float, nx
 
 BoxSums = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """Dense accumulators of a box grid: log prod (1 - pi kappa), sum pi kappa, sum pi kappa p over the cell
-(cell-widened covariances), and log prod (1 - pi kappa) at the cell centre of the Gaussians centred in the
-cell's slab across their thinnest axis (``splat_gaussian``)."""
+(cell-widened covariances), and log prod (1 - pi kappa) over the Gaussians centred in the cell's slab across
+their thinnest axis (``splat_gaussian``), which part-free cells answer from."""
 
 
 def box_sums(shape: tuple[int, int, int], n_classes: int) -> BoxSums:
@@ -341,9 +340,9 @@ def finish_cells(
 
     ``n_free``: how many of each cell's 8 octant centres the free space marks (uint8). A cell's p_occ is its
     occupancy over the cell (cell-widened covariances) where none is free; where some part of the cell is
-    observed free it is the occupancy at its centre of the Gaussians centred across the cell (within its slab
-    along each one's thinnest axis): a surface beside such a cell, or on the face it shares with a cell
-    behind it, belongs to that solid-side cell, as in the surface ground truth. OCCUPIED where p_occ >
+    observed free it is that occupancy of the Gaussians centred across the cell only (within its slab along
+    each one's thinnest axis): a surface beside such a cell, or on the face it shares with a cell behind it,
+    belongs to that solid-side cell, as in the surface ground truth. OCCUPIED where p_occ >
     ``tau_occ``, else FREE where at least half the octants are free, else UNKNOWN; labels from the cell sums
     (as :func:`finish_sums`).
     """
@@ -354,7 +353,7 @@ def finish_cells(
 def _finish_kernel(
     logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray, n_free: np.ndarray, tau_occ: np.float32
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    # float32 p_occ against float32 tau_occ; logp_c (at the centre) where any octant is free.
+    # float32 p_occ against float32 tau_occ; logp_c (Gaussians centred across the cell) where any octant is free.
     n = logp.shape[0]
     n_c = sem.shape[1]
     state = np.empty(n, dtype=np.uint8)
