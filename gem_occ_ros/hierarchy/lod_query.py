@@ -172,7 +172,7 @@ def _add_summary(
     )  # fmt: skip
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _pool(
     occ: np.ndarray, free: np.ndarray, p: np.ndarray, label: np.ndarray, lprob: np.ndarray,
     origin: np.ndarray, gshape: np.ndarray, sub: int,
