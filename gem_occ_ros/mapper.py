@@ -142,11 +142,17 @@ class Mapper:
         with self._lock:
             return self.memory.query(points)
 
-    def query_box(self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> BoxAnswer:
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, exact: bool = False
+    ) -> BoxAnswer:
         """Dense query: ((nx, ny, nz), result) with cell (i, j, k) at bbox_min + (idx + 0.5) * resolution and
-        flat index (i*ny + j)*nz + k, as the QueryOccupancy service."""
+        flat index (i*ny + j)*nz + k, as the QueryOccupancy service.
+
+        At a resolution of at least ``hierarchy.lod_voxel`` the hierarchical memory answers inactive submaps from
+        their level-of-detail summaries (``hierarchy.lod_queries``); ``exact`` asks for the exact answer anyway.
+        """
         with self._lock:
-            return self.memory.query_box(bbox_min, bbox_max, float(resolution))
+            return self.memory.query_box(bbox_min, bbox_max, float(resolution), exact=exact)
 
     def read_view(self) -> Mapper:
         """A Mapper over a copy of the memory as it is now, sharing this one's configuration and predictor.

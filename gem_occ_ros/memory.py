@@ -56,8 +56,10 @@ class Memory(Protocol):
         """State, label, P_occ and label probability at (N, 3) float64 map-frame points."""
         ...
 
-    def query_box(self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float) -> BoxAnswer:
-        """Dense query of the box on a grid of ``resolution``."""
+    def query_box(
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, exact: bool = False
+    ) -> BoxAnswer:
+        """Dense query of the box on a grid of ``resolution``; ``exact`` bypasses any level of detail."""
         ...
 
     def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:

@@ -85,9 +85,9 @@ class FlatMemory:
         return query_points(self.store, self.free, points, self.cfg)
 
     def query_box(
-        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float
+        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, exact: bool = False
     ) -> tuple[tuple[int, int, int], QueryResult]:
-        """Dense query of the box on a grid of ``resolution``."""
+        """Dense query of the box on a grid of ``resolution`` (always exact: the flat memory has no coarser level)."""
         return query_box(self.store, self.free, bbox_min, bbox_max, resolution, self.cfg)
 
     def bounds(self, *, sigmas: float = 1.0) -> tuple[np.ndarray, np.ndarray] | None:
