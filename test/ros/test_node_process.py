@@ -114,7 +114,9 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     state, p_occ_pts = check_map(client)
 
     # Box query: shape and flat index (i*ny + j)*nz + k as docs/interfaces.md, checked against point queries.
-    lo, hi, res = np.array([0.0, 0.0, 0.0]), np.array([5.0, 4.0, 2.6]), 0.2
+    # The box starts 5 cm outside the wall at x = 0, so the wall runs through its first layer of cells (a wall
+    # on a cell face belongs to the cell on its solid side: docs/interfaces.md).
+    lo, hi, res = np.array([-0.05, 0.0, 0.0]), np.array([4.95, 4.0, 2.6]), 0.2
     rb = client.query_box(lo, hi, res)
     assert rb.success, rb.message
     nx, ny, nz = (int(v) for v in rb.grid_shape)
@@ -123,7 +125,7 @@ def test_topic_mode_end_to_end_with_save_load_reset_and_autosave(start_node, cli
     centres = lo + (idx + 0.5) * res
     flat = (idx[:, 0] * ny + idx[:, 1]) * nz + idx[:, 2]
     rp = client.query_points(centres)
-    # A 0.2 m cell that holds a wall is OCCUPIED even though its centre, 10 cm off the wall, is free space;
+    # A 0.2 m cell that holds a wall is OCCUPIED even though its centre, 5 cm off the wall, is free space;
     # cells with no surface in them read as their centre does.
     box_state = np.asarray(rb.state)[flat]
     surface = ROOM.ground_truth(centres, margin=res / 2 + 1e-3)[0] == STATE_OCCUPIED
