@@ -200,11 +200,16 @@ def maintain(
             cfg.max_sigma**2,
         )
     )  # fmt: skip
-    # The next call starts after the visited slice, counted in the compacted indexing.
-    next_cursor = int(np.count_nonzero(~dead[: min(start + visit.size, n)]))
+    # The next call starts after the visited slice. A removal moves the last rows into its holes, so a few
+    # rows not yet visited this round may land before the cursor: they are visited on the next round.
+    end = start + int(visit.size)
+    next_cursor = end if end < n - pruned - merged else 0
     if merged:
-        # Merge changed cov of survivors among the visited; refresh their cached inverses before compaction.
-        store.refresh_precisions(visit)
+        # Merge changed mu and cov of survivors among the visited: their cached inverses and their hash
+        # cells follow before the removal.
+        alive = visit[~dead[visit]]
+        store.refresh_precisions(alive)
+        store.relink(alive)
     if merged or pruned:
         store.remove(dead)
     return MaintenanceStats(visited=int(visit.size), merged=merged, pruned=pruned, cursor=next_cursor)

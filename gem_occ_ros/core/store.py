@@ -8,7 +8,8 @@ hierarchical memory can keep one store per submap and call them per submap:
     fuse_evidence(sub, batch, cfg)    # fusion into that submap only
     store.remove(mask); other.extend(sub)
 
-The hash is updated on insert and on moves (never rebuilt per frame); ``remove`` compacts and rebuilds it.
+The hash is updated on insert, on moves and on removal (never rebuilt per frame); each list holds its cell's
+rows highest first, the order a rebuild from the centres gives.
 Per Gaussian: mu (3 f32), cov upper triangle xx,xy,xz,yy,yz,zz (6 f32), log-odds (f32), class distribution
 (11 f32, summing to the Gaussian's labelled share of w: 0 for geometry never labelled, see ``fusion``),
 accumulated weight w (f32), observation count n (i32), free-space contradictions (u16),
@@ -74,6 +75,40 @@ def _count_new_cells(mu: np.ndarray, keys: np.ndarray, start: int, stop: int, in
     return c
 
 
+@nb.njit(cache=True, inline="always")
+def _unlink(g: int, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray) -> bool:
+    # Take row g out of the list of its cell; True when that list is left empty.
+    s = find_slot(keys, cell_of[g])
+    prev = -1
+    cur = heads[s]
+    while cur != g:
+        prev = cur
+        cur = nxt[cur]
+    if prev < 0:
+        heads[s] = nxt[g]
+    else:
+        nxt[prev] = nxt[g]
+    return heads[s] < 0
+
+
+@nb.njit(cache=True, inline="always")
+def _insert_sorted(g: int, k: int, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray) -> None:
+    # Put row g in the list of cell k at its place by row, highest first: the order a link from scratch
+    # (``_link`` in row order) gives, so a live store sums neighbours as a rebuilt one does.
+    s, _ = insert_slot(keys, k)
+    cell_of[g] = k
+    prev = -1
+    cur = heads[s]
+    while cur > g:
+        prev = cur
+        cur = nxt[cur]
+    nxt[g] = cur
+    if prev < 0:
+        heads[s] = g
+    else:
+        nxt[prev] = g
+
+
 @nb.njit(cache=True, nogil=True)
 def _relink(
     mu: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray, keys: np.ndarray, heads: np.ndarray, moved: np.ndarray,
@@ -86,38 +121,54 @@ def _relink(
         k = cell_key(
             int(np.floor(mu[g, 0] * inv_cell)), int(np.floor(mu[g, 1] * inv_cell)), int(np.floor(mu[g, 2] * inv_cell))
         )
-        old = cell_of[g]
-        if k == old:
+        if k == cell_of[g]:
             continue
-        s_old = find_slot(keys, old)
-        prev = -1
-        cur = heads[s_old]
-        while cur != g:
-            prev = cur
-            cur = nxt[cur]
-        if prev < 0:
-            heads[s_old] = nxt[g]
-        else:
-            nxt[prev] = nxt[g]
-        s, _ = insert_slot(keys, k)
-        cell_of[g] = k
-        nxt[g] = heads[s]
-        heads[s] = g
+        _unlink(g, cell_of, nxt, keys, heads)
+        _insert_sorted(g, k, cell_of, nxt, keys, heads)
         n_moved += 1
     return n_moved
 
 
 @nb.njit(cache=True, nogil=True)
-def _compact_rows(arr: np.ndarray, keep: np.ndarray) -> int:
-    # In place, order kept: one pass and no temporary, where arr[:m] = arr[:n][keep] makes a full copy first.
-    w = 0
-    for r in range(keep.shape[0]):
-        if keep[r]:
-            if w != r:
-                for c in range(arr.shape[1]):
-                    arr[w, c] = arr[r, c]
-            w += 1
-    return w
+def _unlink_and_fill(
+    gone: np.ndarray, holes: np.ndarray, sources: np.ndarray, cell_of: np.ndarray, nxt: np.ndarray,
+    keys: np.ndarray, heads: np.ndarray,
+) -> int:  # fmt: skip
+    # The hash side of a removal: the removed rows leave their lists, and row sources[i] becomes row
+    # holes[i] (re-placed in its list by its new row). Returns how many lists were left empty.
+    # Highest row first: lists run from their highest row down, so a cell that goes as a whole (a room
+    # leaving the cache) is taken from its head, each row in O(1).
+    emptied = 0
+    for t in range(gone.shape[0] - 1, -1, -1):
+        if _unlink(gone[t], cell_of, nxt, keys, heads):
+            emptied += 1
+    for t in range(holes.shape[0]):
+        src = sources[t]
+        k = cell_of[src]
+        _unlink(src, cell_of, nxt, keys, heads)
+        _insert_sorted(holes[t], k, cell_of, nxt, keys, heads)
+    return emptied
+
+
+@nb.njit(cache=True, nogil=True)
+def _move_rows(arr: np.ndarray, holes: np.ndarray, sources: np.ndarray) -> None:
+    # arr[holes] = arr[sources] row by row, without the temporary of a fancy-index copy.
+    for t in range(holes.shape[0]):
+        h, src = holes[t], sources[t]
+        for c in range(arr.shape[1]):
+            arr[h, c] = arr[src, c]
+
+
+@nb.njit(cache=True, nogil=True)
+def _drop_empty_cells(keys: np.ndarray, heads: np.ndarray, new_keys: np.ndarray, new_heads: np.ndarray) -> int:
+    # Re-hash the cells whose list is not empty (lists kept as they are); returns how many.
+    used = 0
+    for s in range(keys.shape[0]):
+        if keys[s] != EMPTY_KEY and heads[s] >= 0:
+            j, _ = insert_slot(new_keys, keys[s])
+            new_heads[j] = heads[s]
+            used += 1
+    return used
 
 
 class GaussianStore:
@@ -141,6 +192,7 @@ class GaussianStore:
         self._keys = new_table(64)
         self._heads = np.full(self._keys.shape[0], -1, dtype=np.int32)
         self._cells_used = 0
+        self._cells_emptied = 0
 
     # ------------------------------------------------------------------ array views
     def __len__(self) -> int:
@@ -210,6 +262,7 @@ class GaussianStore:
         self._keys, self._heads = grow_table(self._keys, self._heads, self._cells_used, extra, fill=-1)
         _link(mu, self._cell_of, self._next, self._keys, self._heads, start, stop, self.inv_cell)
         self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY)) if extra else self._cells_used
+        self._fit_table()
         precisions_at(self._a["cov"], self._prec, np.arange(start, stop, dtype=np.int64))
         self.n = stop
 
@@ -229,7 +282,7 @@ class GaussianStore:
         return moved
 
     def rebuild_hash(self) -> None:
-        """Rebuild the hash from the centres (after removals).
+        """Rebuild the hash from the centres.
 
         Sized by the cells in use before (an upper bound after removals; as ``grow_table`` sizes a table),
         not by the Gaussians: a cell holds several, so a table of 4 slots per Gaussian would be 3/4 empty.
@@ -239,6 +292,7 @@ class GaussianStore:
         self._next[: self.n] = -1
         _link(self._a["mu"], self._cell_of, self._next, self._keys, self._heads, 0, self.n, self.inv_cell)
         self._cells_used = int(np.count_nonzero(self._keys != EMPTY_KEY))
+        self._cells_emptied = 0
 
     # ------------------------------------------------------------------ partitioning
     def append(self, **fields: np.ndarray) -> np.ndarray:
@@ -322,18 +376,45 @@ class GaussianStore:
             self.append(**{k: v[: other.n] for k, v in other._a.items()})
 
     def remove(self, mask: np.ndarray) -> int:
-        """Delete the selected Gaussians (order of the rest kept); returns how many were removed."""
+        """Delete the selected Gaussians; returns how many were removed.
+
+        O(removed): the last rows move into the holes (the order of the rest is not kept) and only the
+        lists of the rows removed or moved are touched. The lists stay as a rebuild from the centres links
+        them (each row in the cell of its centre, highest row first), so the answers of a store do not
+        depend on the history of its removals, only on its rows.
+        """
         idx = self._indices(mask)
         if idx.size == 0:
             return 0
-        keep = np.ones(self.n, dtype=bool)
-        keep[idx] = False
-        m = int(keep.sum())
+        m = self.n - int(idx.size)
+        holes = idx[idx < m]
+        tail = np.ones(self.n - m, dtype=bool)
+        tail[idx[idx >= m] - m] = False
+        sources = m + np.flatnonzero(tail)
+        emptied = int(
+            _unlink_and_fill(idx, holes, sources, self._cell_of, self._next, self._keys, self._heads)
+        )  # fmt: skip
         for arr in (*self._a.values(), self._prec):
-            _compact_rows(arr.reshape(arr.shape[0], -1), keep)
+            _move_rows(arr.reshape(arr.shape[0], -1), holes, sources)
         self.n = m
-        self.rebuild_hash()
+        self._cells_emptied += emptied
+        self._fit_table()
         return int(idx.size)
+
+    def _fit_table(self) -> None:
+        # Cells whose lists emptied keep their key until half the table's keys are such cells, so a cache
+        # that wanders over a building does not keep a table of every cell it ever held; a table sized for
+        # many more cells than it holds (an append bounds the new cells by the new rows) is re-hashed too.
+        if self._cells_emptied > max(64, self._cells_used // 2) or self._keys.shape[0] > 16 * max(self._cells_used, 16):
+            self._drop_empty_cells()
+
+    def _drop_empty_cells(self) -> None:
+        live = int(np.count_nonzero(self._heads >= 0))
+        keys = new_table(4 * max(live, 16))
+        heads = np.full(keys.shape[0], -1, dtype=np.int32)
+        self._cells_used = int(_drop_empty_cells(self._keys, self._heads, keys, heads))
+        self._keys, self._heads = keys, heads
+        self._cells_emptied = 0
 
     def clear(self) -> None:
         """Remove every Gaussian."""
