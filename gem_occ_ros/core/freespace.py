@@ -247,8 +247,28 @@ class FreeSpaceCache:
         """Union with ``other`` (same voxel size): counts add, masks OR."""
         if other.voxel != self.voxel:
             raise ValueError("FreeSpaceCache.extend: voxel sizes differ")
-        a = other.arrays()
-        self._insert(a["keys"], np.stack([a["counts"], a["masks"]], axis=1))
+        self.extend_arrays(other.arrays())
+
+    def extend_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Union with voxels given as ``arrays`` gives them (keys, counts, masks): counts add, masks OR."""
+        vals = np.stack([np.asarray(arrays["counts"], np.int64), np.asarray(arrays["masks"], np.int64)], axis=1)
+        self._insert(np.asarray(arrays["keys"], dtype=np.int64), vals)
+
+    def remove(self, keys: np.ndarray) -> int:
+        """Forget the voxels with packed ``keys`` (absent ones ignored); returns how many were held.
+
+        O(removed): each voxel's slot is emptied and the entries probed past it re-placed; a table left
+        mostly empty (under 1/16 full) is re-hashed to its size.
+        """
+        gone = int(_delete_entries(self._keys, self._vals, np.asarray(keys, dtype=np.int64)))
+        self.used -= gone
+        if self._keys.shape[0] > 1024 and 16 * self.used < self._keys.shape[0]:
+            a = self.arrays()
+            self._keys = new_table(2 * max(self.used, 512))
+            self._vals = np.zeros((self._keys.shape[0], 2), dtype=np.int64)
+            self.used = 0
+            self._insert(a["keys"], np.stack([a["counts"], a["masks"]], axis=1))
+        return gone
 
     def _insert(self, keys: np.ndarray, vals: np.ndarray) -> None:
         self._keys, self._vals = grow_table(self._keys, self._vals, self.used, int(keys.size))
@@ -288,3 +308,30 @@ def _merge_entries(keys: np.ndarray, vals: np.ndarray, new_keys: np.ndarray, new
         vals[s, 0] += new_vals[i, 0]
         vals[s, 1] |= new_vals[i, 1]
     return used
+
+
+@nb.njit(cache=True)
+def _delete_entries(keys: np.ndarray, vals: np.ndarray, gone: np.ndarray) -> int:
+    # Linear probing without tombstones: after a slot is emptied, every entry of the run after it is taken
+    # out and inserted again, so none is left behind a hole its probe would stop at.
+    mask = keys.shape[0] - 1
+    removed = 0
+    for t in range(gone.shape[0]):
+        s = find_slot(keys, gone[t])
+        if s < 0:
+            continue
+        keys[s] = EMPTY_KEY
+        vals[s, 0] = 0
+        vals[s, 1] = 0
+        removed += 1
+        j = (s + 1) & mask
+        while keys[j] != EMPTY_KEY:
+            k, c, m = keys[j], vals[j, 0], vals[j, 1]
+            keys[j] = EMPTY_KEY
+            vals[j, 0] = 0
+            vals[j, 1] = 0
+            i, _ = insert_slot(keys, k)
+            vals[i, 0] = c
+            vals[i, 1] = m
+            j = (j + 1) & mask
+    return removed

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
-from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.spatial_hash import key_bounds
 from gem_occ_ros.core.store import GaussianStore
@@ -36,7 +35,7 @@ def activate(s: HierarchyState, sid: int) -> None:
     if sm.gaussians.n:
         s.cache.append(**sm.gaussians.to_arrays())
     if sm.free is not None and len(sm.free):
-        s.free.extend(FreeSpaceCache.from_arrays(sm.free.to_arrays(), voxel=s.free.voxel))
+        s.free.extend_arrays(sm.free.to_arrays())
         s.free_lo = np.minimum(s.free_lo, sm.lo - s.free.voxel)
         s.free_hi = np.maximum(s.free_hi, sm.hi + s.free.voxel)
     sm.gaussians = None
@@ -69,7 +68,8 @@ def deactivate(s: HierarchyState, *ids: int) -> None:
 
 
 def file_free(s: HierarchyState) -> None:
-    """Move the active free voxels owned by inactive submaps into their compact free sets."""
+    """Move the active free voxels owned by inactive submaps into their compact free sets (taken out of the
+    active free cache one by one: what stays is not re-hashed)."""
     fa = s.free.arrays()
     if len(fa["keys"]) == 0:
         return
@@ -101,9 +101,8 @@ def file_free(s: HierarchyState) -> None:
         i_lo, i_hi = key_bounds(u)
         sm.lo = np.minimum(sm.lo, i_lo * s.free.voxel)
         sm.hi = np.maximum(sm.hi, (i_hi + 1) * s.free.voxel)
-    kept = {k: v[~out] for k, v in fa.items()}
-    s.free = FreeSpaceCache.from_arrays(kept, voxel=s.free.voxel)
-    s.reset_free_bounds(kept["keys"])
+    s.free.remove(fa["keys"][rows])
+    s.reset_free_bounds(fa["keys"][~out])
 
 
 def _union_free(
