@@ -105,6 +105,23 @@ class CompactGaussians:
             out[k] = np.concatenate([v, b[k]])
         return CompactGaussians(out, anchor=self.anchor, float16=self.float16)
 
+    def spliced(self, rows: np.ndarray, new: dict[str, np.ndarray]) -> CompactGaussians | None:
+        """These Gaussians without ``rows``, with the full-precision ``new`` added: only those are encoded,
+        the rest keep their encoded values exactly; rows re-sorted by x centre. None when ``new`` lies beyond
+        the int16 range of this anchor (the caller re-encodes all of it)."""
+        keep = np.ones(self.n, dtype=bool)
+        keep[rows] = False
+        b: dict[str, np.ndarray] = {k: np.asarray(new[k], dtype=FIELDS[k][1]) for k in FIELDS}
+        if self.float16:
+            enc = _encode(b, self.anchor)
+            if enc is None:
+                return None
+            b = enc
+        old = self._load()
+        return CompactGaussians(
+            {k: np.concatenate([v[keep], b[k]]) for k, v in old.items()}, anchor=self.anchor, float16=self.float16
+        )
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Full-precision field arrays (as ``GaussianStore.arrays``)."""
         a = self._load()

@@ -23,7 +23,7 @@ from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
 
-__all__ = ["activate", "compact_config", "deactivate", "enforce_budget", "file_free", "store_inactive"]
+__all__ = ["activate", "compact_config", "deactivate", "enforce_budget", "file_free", "put_inactive", "store_inactive"]
 
 
 def activate(s: HierarchyState, sid: int) -> None:
@@ -147,9 +147,18 @@ def store_inactive(
             g = None
     if g is None:
         g = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
+    put_inactive(s, sm, g, prev, changed=changed, wall_ijk=s.wall_ijk(sub.mu, sub.logodds))
+
+
+def put_inactive(
+    s: HierarchyState, sm: Submap, g: CompactGaussians, prev: CompactGaussians | None, *,
+    changed: tuple[np.ndarray, np.ndarray] | None, wall_ijk: np.ndarray,
+) -> None:  # fmt: skip
+    """Make ``g`` inactive submap ``sm``'s Gaussians (they were ``prev``), with these wall voxels; its
+    summary is recomputed around ``changed`` (all of it when None)."""
     sm.gaussians = g
-    sm.num_gaussians = sub.n
-    sm.wall_ijk = s.wall_ijk(sub.mu, sub.logodds)
+    sm.num_gaussians = g.n
+    sm.wall_ijk = wall_ijk
     if changed is None or sm.lod is None or prev is None or not np.array_equal(prev.anchor, g.anchor):
         lod.mark(sm)
     else:

@@ -15,7 +15,7 @@ from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy.graph import GraphEdge
-from gem_occ_ros.hierarchy.paging import activate, compact_config, store_inactive
+from gem_occ_ros.hierarchy.paging import activate, compact_config, put_inactive, store_inactive
 from gem_occ_ros.hierarchy.segmentation import Segmentation, SegmentInfo, segment_rooms
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
@@ -211,11 +211,17 @@ def move_out(s: HierarchyState, sid: int, own: np.ndarray, moved: np.ndarray) ->
     sm = s.submaps[sid]
     if sm.gaussians is None:
         raise ValueError(f"submap {sid} is active: its Gaussians are in the cache")
-    arrays = sm.gaussians.to_arrays()
-    for o in np.unique(own[moved]):
-        file_into(s, s.submaps[int(o)], {k: v[own == o] for k, v in arrays.items()})
-    keep = GaussianStore.from_arrays({k: v[~moved] for k, v in arrays.items()}, cell_size=s.cfg.hash_cell)
-    store_inactive(s, sm, keep, changed=column_minmax(arrays["mu"][moved]))
+    rows = np.flatnonzero(moved)
+    # Only the rows that leave are decoded; the ones that stay keep their encoding.
+    arrays = sm.gaussians.decode_fields(tuple(FIELDS), rows)
+    for o in np.unique(own[rows]):
+        file_into(s, s.submaps[int(o)], {k: v[own[rows] == o] for k, v in arrays.items()})
+    changed = column_minmax(arrays["mu"].astype(np.float64))
+    g = sm.gaussians.spliced(rows, {k: v[:0] for k, v in arrays.items()})
+    if g is None:  # unreachable: nothing new to encode
+        raise ValueError(f"submap {sid}: removal failed to encode")
+    walls = g.decode_fields(("mu", "logodds"))
+    put_inactive(s, sm, g, sm.gaussians, changed=changed, wall_ijk=s.wall_ijk(walls["mu"], walls["logodds"]))
 
 
 def file_into(s: HierarchyState, dst: Submap, part: dict[str, np.ndarray]) -> None:
@@ -228,15 +234,41 @@ def file_into(s: HierarchyState, dst: Submap, part: dict[str, np.ndarray]) -> No
     n_new = len(part["mu"])
     if n_new == 0:
         return
-    # Handed over by a moved boundary, the newcomers may cover surfaces the submap saw too (from the other
-    # side of the old boundary): merge them with what it holds, so a surface seen from both sides of the
-    # old boundary is one layer of Gaussians, not two.
-    old = dst.gaussians.to_arrays() if dst.gaussians is not None else None
-    arrays = {k: np.concatenate([old[k], part[k]]) for k in FIELDS} if old is not None else part
-    store = GaussianStore.from_arrays(arrays, cell_size=s.cfg.hash_cell)
-    if s.hcfg.compact_on_deactivate:
-        maintain(store, compact_config(s), cursor=store.n - n_new, budget=n_new)
-    # The merge pass visits the newcomers only: what changed lies within a merge radius of them.
     c_lo, c_hi = column_minmax(np.asarray(part["mu"], np.float64))
     reach = compact_config(s).merge_radius
-    store_inactive(s, dst, store, changed=(c_lo - reach, c_hi + reach))
+    changed = (c_lo - reach, c_hi + reach)
+    prev = dst.gaussians
+    # Handed over by a moved boundary, the newcomers may cover surfaces the submap saw too (from the other
+    # side of the old boundary): merge them with what it holds, so a surface seen from both sides of the
+    # old boundary is one layer of Gaussians, not two. A newcomer merges within the merge radius only, so
+    # just the submap's Gaussians within that reach of the newcomers are decoded and re-encoded.
+    rows = prev.rows_in(*changed) if prev is not None else np.zeros(0, np.int64)
+    near = prev.decode_fields(tuple(FIELDS), rows) if prev is not None else {k: v[:0] for k, v in part.items()}
+    store = GaussianStore.from_arrays(
+        {k: np.concatenate([near[k], np.asarray(part[k], dtype=FIELDS[k][1])]) for k in FIELDS},
+        cell_size=s.cfg.hash_cell,
+    )
+    if s.hcfg.compact_on_deactivate:
+        # The merge pass visits the newcomers only: what changed lies within a merge radius of them.
+        maintain(store, compact_config(s), cursor=store.n - n_new, budget=n_new)
+    g = prev.spliced(rows, store.arrays()) if prev is not None else None
+    if g is None:
+        # The submap's first Gaussians, or newcomers beyond the int16 range of its anchor: encode all of it.
+        if prev is not None:
+            keep = np.ones(prev.n, dtype=bool)
+            keep[rows] = False
+            whole, fused = prev.to_arrays(), store.arrays()
+            store = GaussianStore.from_arrays(
+                {k: np.concatenate([whole[k][keep], fused[k]]) for k in FIELDS}, cell_size=s.cfg.hash_cell
+            )
+        store_inactive(s, dst, store, changed=changed)
+        return
+    walls = s.wall_ijk(store.mu, store.logodds)
+    if len(walls):
+        walls = unpack_keys(np.unique(pack_keys(np.concatenate([dst.wall_ijk, walls]).astype(np.int64))))
+    else:
+        walls = dst.wall_ijk
+    b = store.bounds(sigmas=s.cfg.query_cutoff)
+    if b is not None:
+        dst.lo, dst.hi = np.minimum(dst.lo, b[0]), np.maximum(dst.hi, b[1])
+    put_inactive(s, dst, g, prev, changed=changed, wall_ijk=walls.astype(np.int32))
