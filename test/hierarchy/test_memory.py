@@ -77,10 +77,20 @@ def test_queries_match_the_flat_memory(mapped_loop, flat_loop, room_scene):
     assert np.sum(ob & of) / np.sum(ob | of) > 0.85
     assert np.mean(rb.state == rf.state) > 0.97
     # Points and dense box agree with each other: a box cell answers for its whole volume, so a cell whose
-    # centre is OCCUPIED is OCCUPIED, and a surface near a cell face also occupies the cell on its solid side.
+    # centre is OCCUPIED is OCCUPIED, or the surface it is near lies on its face and went to the face
+    # neighbour on the solid side (docs/interfaces.md); a cell whose centre is firmly occupied is OCCUPIED.
     centres = lo + (np.argwhere(np.ones(shape, bool)) + 0.5) * 0.05
-    at_centres = mem.query(centres).state
-    assert np.mean(rb.state[at_centres == STATE_OCCUPIED] == STATE_OCCUPIED) > 0.99
+    at = mem.query(centres)
+    at_centres = at.state
+    occ = (rb.state == STATE_OCCUPIED).reshape(shape)
+    beside = np.zeros_like(occ)
+    for axis in range(3):
+        for step in (1, -1):
+            beside |= np.roll(occ, step, axis=axis)
+    centre_occ = at_centres == STATE_OCCUPIED
+    assert np.count_nonzero(centre_occ) > 10000
+    assert np.mean((occ | beside).ravel()[centre_occ]) > 0.99
+    assert np.all(rb.state[centre_occ & (at.p_occ > 0.9)] == STATE_OCCUPIED)
     assert np.mean(at_centres == rb.state) > 0.95
 
 
