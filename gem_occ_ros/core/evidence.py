@@ -88,7 +88,7 @@ def depth_noise_sigma(depth: np.ndarray, cfg: CoreConfig) -> np.ndarray:
     return np.float32(cfg.noise_a) + np.float32(cfg.noise_b) * z * z
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _clean(
     depth: np.ndarray, valid: np.ndarray, conf: np.ndarray, pred_sig: np.ndarray, use_pred: bool, min_r: float,
     max_r: float, model: int, a: float, b: float, min_sigma: float, max_sigma: float,
@@ -169,7 +169,7 @@ def check_evidence(ev: LocalEvidence) -> tuple[int, int]:
     return h, w
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _lift(
     depth: np.ndarray, sig: np.ndarray, conf: np.ndarray, sem: np.ndarray, K: np.ndarray, T: np.ndarray, stride: int,
     fp_scale: float, min_sigma: float, max_sigma: float,

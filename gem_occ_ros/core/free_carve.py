@@ -37,7 +37,7 @@ _MAX_CHUNK_VOXELS = 1 << 21
 _OUTSIDE, _FREE, _MIXED = 0, 1, 2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _octant_bits() -> np.ndarray:
     out = np.zeros(8, dtype=np.int64)
     for o in range(8):
@@ -50,7 +50,7 @@ def _octant_bits() -> np.ndarray:
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _pyramid(limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     h, w = limit.shape
     nlev, hh, ww, total = 1, h, w, h * w
@@ -199,7 +199,7 @@ def _subcell_free(
     return pz < e
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _coprime_step(n: int) -> int:
     s = max(1, int(0.618 * n))
     while math.gcd(s, n) != 1:
@@ -207,7 +207,7 @@ def _coprime_step(n: int) -> int:
     return s
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _carve(
     P: np.ndarray, w: int, h: int, lo: np.ndarray, lov: np.ndarray, hi: np.ndarray, offs: np.ndarray,
     ws: np.ndarray, vox: float, b0: np.ndarray, nbx: int, nby: int, nbz: int, out: np.ndarray,
@@ -256,7 +256,7 @@ def _carve(
                     out[4 * bx + i, 4 * by + j, 4 * bz + k] = m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def merge_masks(
     masks: np.ndarray, v0: np.ndarray, keys: np.ndarray, counts: np.ndarray, vmasks: np.ndarray, used: int
 ) -> tuple[int, int]:

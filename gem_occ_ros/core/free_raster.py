@@ -27,7 +27,7 @@ from gem_occ_ros.core.spatial_hash import cell_key, find_slot, unpack_key
 __all__ = ["free_octants", "rasterize_free"]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _voxel_range(lo: float, res: float, n: int, inv: float) -> tuple[int, int]:
     """Voxel indices [v0, v1] that can hold a cell centre of one axis (one voxel of slack each side)."""
     return int(np.floor((lo + 0.5 * res) * inv)) - 1, int(np.floor((lo + (n - 0.5) * res) * inv)) + 1
@@ -64,7 +64,7 @@ def _scatter_voxel(
                     out[(i * ny + j) * nz + k] = True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _raster_scan(
     keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, start: int, stop: int, min_count: int, vox: float,
     lo: np.ndarray, res: float, nx: int, ny: int, nz: int, out: np.ndarray,
@@ -83,7 +83,7 @@ def _raster_scan(
         _scatter_voxel(ix, iy, iz, masks[v], vox, inv, lo, res, nx, ny, nz, out)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _raster_lookup(
     keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, min_count: int, vox: float, lo: np.ndarray, res: float,
     nx: int, ny: int, nz: int, out: np.ndarray,
@@ -181,7 +181,7 @@ def free_octants(
     return out.ravel()
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _count_octants(fine: np.ndarray, n0: int, n1: int, n2: int, out: np.ndarray) -> None:
     f1, f2 = 2 * n1, 2 * n2
     for i in nb.prange(n0):

@@ -67,7 +67,7 @@ _FACE_TOL = 1e-4
 round by up to about 5e-7 m at 10 m from the origin)."""
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _accumulate_kernel(
     pts: np.ndarray, idx: np.ndarray, mu: np.ndarray, prec: np.ndarray, pi: np.ndarray, prob: np.ndarray,
     keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray, inv_cell: float, cutoff2: float, logp: np.ndarray,
@@ -227,7 +227,7 @@ def splat_gaussian(
                         logp_c[idx] += math.log1p(-kap)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _splat_store(
     mu: np.ndarray, cov: np.ndarray, prec: np.ndarray, pi: np.ndarray, prob: np.ndarray, idx: np.ndarray,
     bmin: np.ndarray, res: float, i_first: int, i_last: int, ny: int, nz: int, cutoff: float, n_slabs: int,
@@ -349,7 +349,7 @@ def finish_cells(
     return _finish_kernel(*sums, np.asarray(n_free, dtype=np.uint8), np.float32(tau_occ))
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _finish_kernel(
     logp: np.ndarray, wsum: np.ndarray, sem: np.ndarray, logp_c: np.ndarray, n_free: np.ndarray, tau_occ: np.float32
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -518,7 +518,7 @@ def _query_box_supersampled(
     return QueryResult(state=out_state.ravel(), label=out_label.ravel(), p_occ=out_p.ravel(), label_prob=out_lp.ravel())
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _reduce_sub_cells(
     state: np.ndarray, label: np.ndarray, p_occ: np.ndarray, lprob: np.ndarray, n0: int, n1: int, n2: int, sub: int,
     out_state: np.ndarray, out_label: np.ndarray, out_p: np.ndarray, out_lp: np.ndarray,
