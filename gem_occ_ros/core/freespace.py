@@ -231,6 +231,17 @@ class FreeSpaceCache:
         keys, counts, masks = _occupied_entries(self._keys, self._vals)
         return {"keys": keys, "counts": counts, "masks": masks}
 
+    def table_keys(self) -> np.ndarray:
+        """The key of every table slot (``EMPTY_KEY`` where empty), a read-only view: a scan that picks
+        slots (``entries``) without extracting every voxel first."""
+        view = self._keys.view()
+        view.flags.writeable = False
+        return view
+
+    def entries(self, slots: np.ndarray) -> dict[str, np.ndarray]:
+        """``arrays`` of the voxels in table ``slots`` (from ``table_keys``) only."""
+        return {"keys": self._keys[slots], "counts": self._vals[slots, 0], "masks": self._vals[slots, 1]}
+
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], *, voxel: float) -> FreeSpaceCache:
         """Inverse of ``arrays``; the table is sized for these voxels (at most half full), without the

@@ -70,39 +70,41 @@ def deactivate(s: HierarchyState, *ids: int) -> None:
 def file_free(s: HierarchyState) -> None:
     """Move the active free voxels owned by inactive submaps into their compact free sets (taken out of the
     active free cache one by one: what stays is not re-hashed)."""
-    fa = s.free.arrays()
-    if len(fa["keys"]) == 0:
+    if s.seg is None or len(s.free) == 0:
         return
-    own = s.owner_of_keys(fa["keys"])
-    # Owner ids are small integers: a count and a flag table instead of sorting 1e5 voxels (unique, isin).
-    present = np.flatnonzero(np.bincount(own))
-    ids = [int(i) for i in present if i in s.submaps and not s.submaps[int(i)].active]
-    if not ids:
+    wanted = np.zeros(max(s.submaps, default=0) + 1, dtype=bool)
+    wanted[[i for i, sm in s.submaps.items() if not sm.active]] = True
+    if not wanted.any():
         return
-    filed = np.zeros(int(present[-1]) + 1, dtype=bool)
-    filed[ids] = True
-    out = filed[own]
-    # Only the voxels that leave are grouped by owner (a stable sort keeps table order within a group).
-    rows = np.flatnonzero(out)
-    rows = rows[np.argsort(own[rows], kind="stable")]
-    ends = np.cumsum(np.bincount(own[rows], minlength=len(filed))[ids])
-    starts = np.concatenate([[0], ends[:-1]])
-    for o, a, b in zip(ids, starts, ends):
+    # One pass over the table finds the leaving voxels and bounds the staying ones: nothing else extracted.
+    slots, own, k_lo, k_hi = s.seg.split_table(s.free.table_keys(), s.free.voxel, s.seg_ids, wanted)
+    if len(slots) == 0:
+        return
+    fa = s.free.entries(slots)
+    # Grouped by owner (a stable sort keeps table order within a group).
+    order = np.argsort(own, kind="stable")
+    fa = {k: v[order] for k, v in fa.items()}
+    own = own[order]
+    ids, starts = np.unique(own, return_index=True)
+    ends = np.append(starts[1:], len(own))
+    for o, a, b in zip(ids.tolist(), starts, ends):
         sm = s.submaps[o]
-        sel = rows[a:b]
-        u, counts, masks = fa["keys"][sel], fa["counts"][sel], fa["masks"][sel]
+        u, counts, masks = fa["keys"][a:b], fa["counts"][a:b], fa["masks"][a:b]
+        i_lo, i_hi = key_bounds(u)
+        lod.mark(sm, i_lo * s.free.voxel, (i_hi + 1) * s.free.voxel)
         if sm.free is not None:
             # Voxels seen while active and before (table keys are unique, the union is not): duplicates
             # merge as FreeSpaceCache.extend does (counts add, masks OR).
             u, counts, masks = _union_free(u, counts, masks, sm.free.to_arrays())
         sm.free = CompactFree(u, counts, masks, voxel=s.free.voxel)
-        i_lo, i_hi = key_bounds(fa["keys"][sel])
-        lod.mark(sm, i_lo * s.free.voxel, (i_hi + 1) * s.free.voxel)
         i_lo, i_hi = key_bounds(u)
         sm.lo = np.minimum(sm.lo, i_lo * s.free.voxel)
         sm.hi = np.maximum(sm.hi, (i_hi + 1) * s.free.voxel)
-    s.free.remove(fa["keys"][rows])
-    s.reset_free_bounds(fa["keys"][~out])
+    s.free.remove(fa["keys"])
+    if len(s.free):
+        s.free_lo, s.free_hi = k_lo * s.free.voxel, (k_hi + 1) * s.free.voxel
+    else:
+        s.reset_free_bounds(np.zeros(0, np.int64))
 
 
 def _union_free(

@@ -33,7 +33,7 @@ import numpy as np
 from scipy import ndimage
 
 from gem_occ_ros.core.arrays import column_minmax
-from gem_occ_ros.core.spatial_hash import unpack_key
+from gem_occ_ros.core.spatial_hash import EMPTY_KEY, unpack_key
 
 __all__ = ["Opening", "SegmentInfo", "Segmentation", "segment_rooms"]
 
@@ -102,6 +102,17 @@ class Segmentation:
         k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
         return _lookup_keys_kernel(k, float(voxel), self.owner, np.asarray(self.origin, np.int64), 1.0 / self.voxel)
 
+    def split_table(
+        self, table_keys: np.ndarray, voxel: float, seg_ids: np.ndarray, wanted: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One pass over a free-cache table (``FreeSpaceCache.table_keys``): (slots whose voxel's submap,
+        ``seg_ids`` of its ``lookup_keys`` label, is ``wanted`` (bool per submap id), their submap ids,
+        min and max (3,) voxel index of the other voxels (lo > hi when none))."""
+        return _split_table_kernel(
+            np.asarray(table_keys, np.int64), float(voxel), self.owner, np.asarray(self.origin, np.int64),
+            1.0 / self.voxel, np.asarray(seg_ids, np.int32), np.asarray(wanted, np.bool_),
+        )  # fmt: skip
+
     def open_voxels(self) -> tuple[np.ndarray, np.ndarray]:
         """(flat keys of the labelled open voxels in world indices (M, 3) int64, their labels (M,))."""
         ijk = np.argwhere(self.open_labels > 0)
@@ -141,6 +152,37 @@ def _lookup_keys_kernel(
         if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
             out[i] = owner[a, b, c]
     return out
+
+
+@nb.njit(cache=True)
+def _split_table_kernel(
+    keys: np.ndarray, voxel: float, owner: np.ndarray, origin: np.ndarray, inv_voxel: float, seg_ids: np.ndarray,
+    wanted: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    nx, ny, nz = owner.shape
+    slots = np.empty(keys.shape[0], dtype=np.int64)
+    ids = np.empty(keys.shape[0], dtype=np.int32)
+    lo = np.full(3, np.iinfo(np.int64).max, dtype=np.int64)
+    hi = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
+    m = 0
+    for s in range(keys.shape[0]):
+        if keys[s] == EMPTY_KEY:
+            continue
+        ix, iy, iz = unpack_key(keys[s])
+        # The arithmetic of ``_lookup_keys_kernel``.
+        a = np.int64(np.floor((np.float64(ix) + 0.5) * voxel * inv_voxel)) - origin[0]
+        b = np.int64(np.floor((np.float64(iy) + 0.5) * voxel * inv_voxel)) - origin[1]
+        c = np.int64(np.floor((np.float64(iz) + 0.5) * voxel * inv_voxel)) - origin[2]
+        lab = owner[a, b, c] if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz else 0
+        sid = seg_ids[min(lab, seg_ids.shape[0] - 1)]
+        if sid < wanted.shape[0] and wanted[sid]:
+            slots[m] = s
+            ids[m] = sid
+            m += 1
+        else:
+            lo[0], lo[1], lo[2] = min(lo[0], ix), min(lo[1], iy), min(lo[2], iz)
+            hi[0], hi[1], hi[2] = max(hi[0], ix), max(hi[1], iy), max(hi[2], iz)
+    return slots[:m], ids[:m], lo, hi
 
 
 _MAX_BITS_FACTOR = 4
