@@ -55,7 +55,8 @@ def segment(s: HierarchyState) -> Segmentation | None:
     frees = [unpack_keys(fa["keys"][fa["counts"] >= mc])]
     frees += [sm.free.ijk(mc) for sm in s.submaps.values() if sm.free is not None]
     free_ijk = np.concatenate(frees)
-    walls = [s.wall_ijk(s.cache.mu, s.cache.logodds)]
+    # The grid only marks wall voxels: the cache's need no de-duplication (a sort of the whole cache).
+    walls = [s.wall_ijk(s.cache.mu, s.cache.logodds, unique=False)]
     walls += [sm.wall_ijk for sm in s.submaps.values() if not sm.active]
     wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
     voxel = s.free.voxel

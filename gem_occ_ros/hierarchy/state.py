@@ -137,12 +137,15 @@ class HierarchyState:
         lab = self.seg.lookup_keys(keys, self.free.voxel)
         return self.seg_ids[np.minimum(lab, len(self.seg_ids) - 1)]
 
-    def wall_ijk(self, mu: np.ndarray, logodds: np.ndarray) -> np.ndarray:
-        """Free-voxel indices (W, 3) of the Gaussians that are wall evidence for the segmentation."""
+    def wall_ijk(self, mu: np.ndarray, logodds: np.ndarray, *, unique: bool = True) -> np.ndarray:
+        """Free-voxel indices (W, 3) of the Gaussians that are wall evidence for the segmentation (with
+        ``unique`` False, one row per such Gaussian, int64)."""
         sel = logodds > self.hcfg.wall_min_logodds
         if not sel.any():
             return np.zeros((0, 3), np.int32)
         ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
+        if not unique:
+            return ijk
         # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
         return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
 
