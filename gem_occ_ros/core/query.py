@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.arrays import in_box
+from gem_occ_ros.core.box_reduce import reduce_sub_cells
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.free_raster import free_octants
 from gem_occ_ros.core.freespace import FreeSpaceCache
@@ -511,45 +512,8 @@ def _query_box_supersampled(
         n = (i1 - i0, ny, nz)
         fshape = (n[0] * sub, n[1] * sub, n[2] * sub)
         r = query_box_with(splat, free_cells, lo, fshape, fine, cfg, n_classes=n_classes)
-        _reduce_sub_cells(
+        reduce_sub_cells(
             r.state, r.label, r.p_occ, r.label_prob, n[0], n[1], n[2], sub,
             out_state[i0:i1], out_label[i0:i1], out_p[i0:i1], out_lp[i0:i1],
         )  # fmt: skip
     return QueryResult(state=out_state.ravel(), label=out_label.ravel(), p_occ=out_p.ravel(), label_prob=out_lp.ravel())
-
-
-@nb.njit(cache=True, parallel=True, nogil=True)
-def _reduce_sub_cells(
-    state: np.ndarray, label: np.ndarray, p_occ: np.ndarray, lprob: np.ndarray, n0: int, n1: int, n2: int, sub: int,
-    out_state: np.ndarray, out_label: np.ndarray, out_p: np.ndarray, out_lp: np.ndarray,
-) -> None:  # fmt: skip
-    # Each coarse cell from its sub^3 fine cells (fine grid (n0 sub, n1 sub, n2 sub), flat order): OCCUPIED if
-    # any is, FREE if at least half are, else UNKNOWN; p_occ, label_prob (and the label, when occupied) of
-    # its most probable fine cell, the first in (x, y, z) sub-cell order among equals.
-    f1, f2 = n1 * sub, n2 * sub
-    for i in nb.prange(n0):
-        for j in range(n1):
-            for k in range(n2):
-                best = -1
-                best_p = np.float32(0.0)
-                occupied = False
-                n_free = 0
-                for a in range(sub):
-                    for b in range(sub):
-                        row = ((i * sub + a) * f1 + j * sub + b) * f2 + k * sub
-                        for c in range(sub):
-                            t = row + c
-                            if best < 0 or p_occ[t] > best_p:
-                                best, best_p = t, p_occ[t]
-                            if state[t] == STATE_OCCUPIED:
-                                occupied = True
-                            elif state[t] == STATE_FREE:
-                                n_free += 1
-                out_p[i, j, k] = best_p
-                out_lp[i, j, k] = lprob[best]
-                if occupied:
-                    out_state[i, j, k] = STATE_OCCUPIED
-                    out_label[i, j, k] = label[best]
-                else:
-                    out_state[i, j, k] = STATE_FREE if 2 * n_free >= sub * sub * sub else STATE_UNKNOWN
-                    out_label[i, j, k] = 0
