@@ -402,10 +402,10 @@ class GaussianStore:
         return int(idx.size)
 
     def _fit_table(self) -> None:
-        # Cells whose lists emptied keep their key until half the table's keys are such cells, so a cache
+        # Cells whose lists emptied keep their key until a quarter of the table's keys are such cells, so a cache
         # that wanders over a building does not keep a table of every cell it ever held; a table sized for
         # many more cells than it holds (an append bounds the new cells by the new rows) is re-hashed too.
-        if self._cells_emptied > max(64, self._cells_used // 2) or self._keys.shape[0] > 16 * max(self._cells_used, 16):
+        if self._cells_emptied > max(64, self._cells_used // 4) or self._keys.shape[0] > 8 * max(self._cells_used, 16):
             self._drop_empty_cells()
 
     def _drop_empty_cells(self) -> None:
