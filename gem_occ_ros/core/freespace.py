@@ -269,11 +269,11 @@ class FreeSpaceCache:
         """Forget the voxels with packed ``keys`` (absent ones ignored); returns how many were held.
 
         O(removed): each voxel's slot is emptied and the entries probed past it re-placed; a table left
-        mostly empty (under 1/8 full) is re-hashed to the size ``from_arrays`` gives.
+        under 1/4 full is re-hashed to the size ``from_arrays`` gives.
         """
         gone = int(_delete_entries(self._keys, self._vals, np.asarray(keys, dtype=np.int64)))
         self.used -= gone
-        if self._keys.shape[0] > 1024 and 8 * self.used < self._keys.shape[0]:
+        if self._keys.shape[0] > 1024 and 4 * self.used < self._keys.shape[0]:
             a = self.arrays()
             self._keys = new_table(2 * max(self.used, 512))
             self._vals = np.zeros((self._keys.shape[0], 2), dtype=np.int64)
