@@ -112,3 +112,42 @@ def room_hall_loop(scene) -> tuple[list[np.ndarray], int]:
     poses += walk([far, outside, inside, rc], z, step=0.7)
     poses += look_around(rc, z, 5, start=0.3)
     return poses, back
+
+
+def wall_view(*, x: float = 0.0, depth: float = 3.0, size: tuple[int, int] = (64, 48)):
+    """LocalEvidence of a camera at (x, 0, 0) looking along +z at a flat wall ``depth`` away, no labels."""
+    from gem_occ_ros.labels import NUM_CLASSES
+    from gem_occ_ros.types import LocalEvidence
+
+    w, h = size
+    T = np.eye(4)
+    T[0, 3] = x
+    return LocalEvidence(
+        depth=np.full((h, w), depth, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
+        confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool),
+        K=np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]]), T_world_cam=T,
+    )  # fmt: skip
+
+
+def inactive_floaters(state, sid: int, mu: np.ndarray, *, logodds: float = 2.0):
+    """Put an inactive submap ``sid`` of isotropic 2 cm Gaussians centred at ``mu`` into a HierarchyState."""
+    from gem_occ_ros.core.store import GaussianStore
+    from gem_occ_ros.hierarchy.compact import CompactGaussians
+    from gem_occ_ros.hierarchy.submap import Submap
+    from gem_occ_ros.labels import NUM_CLASSES
+
+    mu = np.asarray(mu, dtype=np.float64)
+    n = len(mu)
+    store = GaussianStore.from_arrays(
+        {
+            "mu": mu,
+            "cov": np.tile([4e-4, 0, 0, 4e-4, 0, 4e-4], (n, 1)),
+            "logodds": np.full(n, logodds),
+            "prob": np.full((n, NUM_CLASSES), 1 / NUM_CLASSES),
+        },
+        cell_size=0.1,
+    )
+    sm = Submap(sid, mu.min(axis=0) - 0.1, mu.max(axis=0) + 0.1)
+    sm.gaussians = CompactGaussians.from_store(store, anchor=np.zeros(3), float16=True)
+    state.submaps[sid] = sm
+    return sm

@@ -14,6 +14,7 @@ from gem_occ_ros.hierarchy import integration, lod, paging, resegment
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 from gem_occ_ros.labels import STATE_OCCUPIED
 from hierarchy.conftest import small_config
+from hierarchy.synthetic import inactive_floaters, wall_view
 
 FIELDS = ("state", "label", "p_occ", "label_prob")
 SUMMARY = ("occ", "free", "p_occ", "label", "label_prob")
@@ -138,31 +139,13 @@ def test_a_summary_a_read_view_computes_is_kept_by_the_map(all_inactive, room_sc
 
 def test_a_glimpse_that_carves_an_inactive_submap_changes_its_summary():
     from gem_occ_ros.core.steps import IntegrateStats, lift_observation
-    from gem_occ_ros.core.store import GaussianStore
-    from gem_occ_ros.hierarchy.compact import CompactGaussians
-    from gem_occ_ros.hierarchy.submap import Submap
-    from gem_occ_ros.labels import NUM_CLASSES
-    from gem_occ_ros.types import LocalEvidence
 
     # A floater 1.5 m in front of a camera that sees a wall at 3 m (carved), one behind the wall (kept).
     s = HierarchicalMemory(MapperConfig()).shared
-    mu = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 3.5]])
-    cov = np.tile([4e-4, 0, 0, 4e-4, 0, 4e-4], (2, 1))
-    store = GaussianStore.from_arrays(
-        {"mu": mu, "cov": cov, "logodds": np.full(2, 2.0), "prob": np.full((2, NUM_CLASSES), 1 / NUM_CLASSES)},
-        cell_size=0.1,
-    )
-    sm = Submap(7, mu.min(axis=0) - 0.1, mu.max(axis=0) + 0.1)
-    sm.gaussians = CompactGaussians.from_store(store, anchor=np.zeros(3), float16=True)
-    s.submaps[7] = sm
+    sm = inactive_floaters(s, 7, [[0.0, 0.0, 1.5], [0.0, 0.0, 3.5]])
     lod.refresh(s)
     before = copy.deepcopy(sm.lod)
-    h, w = 48, 64
-    ev = LocalEvidence(
-        depth=np.full((h, w), 3.0, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
-        confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool),
-        K=np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]]), T_world_cam=np.eye(4),
-    )  # fmt: skip
+    ev = wall_view()
     assert integration.carve_inactive(s, {7}, lift_observation([ev], s.cfg, IntegrateStats())) == 1
     assert sm.lod_dirty is not None  # only the carved box is recomputed
     lod.refresh(s)

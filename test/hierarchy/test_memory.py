@@ -15,6 +15,7 @@ from gem_occ_ros.hierarchy import integration, paging, queries, topology
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
 from gem_occ_ros.labels import STATE_OCCUPIED, STATE_UNKNOWN
 from hierarchy.conftest import run, sample_points, small_config
+from hierarchy.synthetic import inactive_floaters, wall_view
 
 
 def _centre(room) -> np.ndarray:
@@ -242,31 +243,13 @@ def test_saved_hierarchy_header_is_strict_json(mapped_loop, tmp_path):
 def test_a_glimpse_carves_floaters_of_an_inactive_submap_in_place():
     from gem_occ_ros.config import MapperConfig
     from gem_occ_ros.core.steps import IntegrateStats, lift_observation
-    from gem_occ_ros.core.store import GaussianStore
-    from gem_occ_ros.hierarchy.compact import CompactGaussians
-    from gem_occ_ros.hierarchy.submap import Submap
-    from gem_occ_ros.labels import NUM_CLASSES
-    from gem_occ_ros.types import LocalEvidence
 
     # Camera at the origin looking along +z at a wall 3 m away; the inactive submap holds a floater at 1.5 m
     # (in front of the wall: seen through, carved), one at 3.5 m (behind it: unseen, kept) and one far off
     # to the side (outside the frame: not even decoded).
     s = HierarchicalMemory(MapperConfig()).shared
-    mu = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 3.5], [30.0, 0.0, 1.5]])
-    cov = np.tile([4e-4, 0, 0, 4e-4, 0, 4e-4], (3, 1))
-    store = GaussianStore.from_arrays(
-        {"mu": mu, "cov": cov, "logodds": np.full(3, 2.0), "prob": np.full((3, NUM_CLASSES), 1 / NUM_CLASSES)},
-        cell_size=0.1,
-    )
-    sm = Submap(7, mu.min(axis=0) - 0.1, mu.max(axis=0) + 0.1)
-    sm.gaussians = CompactGaussians.from_store(store, anchor=np.zeros(3), float16=True)
-    s.submaps[7] = sm
-    h, w = 48, 64
-    K = np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]])
-    ev = LocalEvidence(
-        depth=np.full((h, w), 3.0, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
-        confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool), K=K, T_world_cam=np.eye(4),
-    )  # fmt: skip
+    sm = inactive_floaters(s, 7, [[0.0, 0.0, 1.5], [0.0, 0.0, 3.5], [30.0, 0.0, 1.5]])
+    ev = wall_view()
     obs = lift_observation([ev], s.cfg, IntegrateStats())
     assert integration.carve_inactive(s, {7}, obs) == 1
     after = dict(zip(map(tuple, sm.gaussians.to_arrays()["mu"].round(2)), sm.gaussians.to_arrays()["logodds"]))
@@ -282,24 +265,14 @@ def test_a_glimpse_is_fused_into_the_inactive_submap_in_place():
     from gem_occ_ros.core.store import GaussianStore
     from gem_occ_ros.hierarchy.compact import CompactGaussians
     from gem_occ_ros.hierarchy.submap import Submap
-    from gem_occ_ros.labels import NUM_CLASSES
-    from gem_occ_ros.types import LocalEvidence
 
     # An inactive room holds a wall 3 m in front of the camera, as first mapped. A glimpse of it again (the
     # submap not paged in) must strengthen those Gaussians, not add a second layer, and must not touch the
     # cache; a glimpse of more wall beside it adds Gaussians to the room.
     s = HierarchicalMemory(MapperConfig()).shared
-    h, w = 48, 64
-    K = np.array([[50.0, 0, w / 2], [0, 50.0, h / 2], [0, 0, 1]])
 
     def wall_seen_from(x: float):
-        T = np.eye(4)
-        T[0, 3] = x
-        ev = LocalEvidence(
-            depth=np.full((h, w), 3.0, np.float32), sem_prob=np.full((h, w, NUM_CLASSES), 1 / NUM_CLASSES, np.float32),
-            confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool), K=K, T_world_cam=T,
-        )  # fmt: skip
-        return lift_observation([ev], s.cfg, IntegrateStats())
+        return lift_observation([wall_view(x=x)], s.cfg, IntegrateStats())
 
     first = wall_seen_from(0.0)
     room = GaussianStore(s.cfg.hash_cell)
