@@ -1,9 +1,10 @@
 """How long a ready Python thread of the node waits before it runs: the GIL (and the cores) it shares.
 
-The worker's numba kernels hold the GIL while they run, and the executor's callbacks (message conversion, a
-query's points, the published outputs) need it too. A probe thread sleeps a short period again and again and
-records how late it wakes: that delay is what any short callback waits for the GIL behind the other threads
-(plus the operating system's scheduling when both cores are busy). It is near zero in an idle process.
+The worker's Python between its numba kernels (which release the GIL) and the executor's callbacks (message
+conversion, a query's points, the published outputs) all need the GIL. A probe thread sleeps a short period
+again and again and records how late it wakes: that delay is what any short callback waits for the GIL behind
+the other threads (plus the operating system's scheduling when both cores are busy). It is near zero in an
+idle process.
 """
 
 from __future__ import annotations
