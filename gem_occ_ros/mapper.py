@@ -16,7 +16,6 @@ section (its flat copy is not read).
 from __future__ import annotations
 
 import copy
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -26,7 +25,6 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.config import MapperConfig
-from gem_occ_ros.config_section import ConfigSection
 from gem_occ_ros.core.evidence import check_evidence
 from gem_occ_ros.core.flat import FlatMemory
 from gem_occ_ros.core.persistence import read_map_file, write_map_file
@@ -161,7 +159,7 @@ class Mapper:
         integrating: what the node's readers use during the frame in flight (``pipeline.map_access``).
         """
         with self._lock:
-            memory = _copy_for_reading(self.memory)
+            memory = self.memory.read_copy()
         return Mapper(self.config, predictor=self._predictor, memory=memory)
 
     def submap_graph(self) -> BuildingGraph | None:
@@ -211,26 +209,6 @@ class Mapper:
         with self._lock:
             header, arrays = self.memory.state()
             write_map_file(path, {"memory": self.memory.kind, "config": self.config.to_dict(), "state": header}, arrays)
-
-
-def _copy_for_reading(memory: Memory) -> Memory:
-    """A deep copy of ``memory`` that answers the same reads; configuration sections and folders are shared.
-
-    The configuration is shared so that run-time settings reach the copy too; the hierarchy's folder of
-    offloaded submaps is shared because a copied TemporaryDirectory would delete it when the copy goes; the
-    LRU of decoded inactive submaps starts empty (it is a cache, up to ``hierarchy.queries.LRU_GAUSSIANS``
-    Gaussians, refilled by the copy's own queries).
-    """
-    shared: dict[int, object] = {}
-    parts = [vars(memory)]
-    if isinstance(memory, HierarchicalMemory):
-        parts.append(vars(memory.shared))
-        shared[id(memory.shared.decoded)] = {}
-    for part in parts:
-        for value in part.values():
-            if isinstance(value, (MapperConfig, ConfigSection, tempfile.TemporaryDirectory)):
-                shared[id(value)] = value
-    return copy.deepcopy(memory, shared)
 
 
 def read_map(path: str | Path) -> tuple[MapperConfig, dict[str, Any], dict[str, np.ndarray]]:

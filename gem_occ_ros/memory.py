@@ -82,6 +82,11 @@ class Memory(Protocol):
         """Forget the whole map."""
         ...
 
+    def read_copy(self) -> Memory:
+        """A copy that answers every read as this memory does now, while this one goes on integrating (the
+        node's read views); configuration sections are shared, so run-time settings reach the copy."""
+        ...
+
     def submap_graph(self) -> BuildingGraph | None:
         """The building graph of room submaps; None for a memory without submaps."""
         ...

@@ -8,6 +8,7 @@ the free cache) -> match + fuse + insert -> merge / prune every ``maintenance_pe
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -113,6 +114,10 @@ class FlatMemory:
         self.free.clear()
         self._frames = 0
         self._cursor = 0
+
+    def read_copy(self) -> FlatMemory:
+        """A deep copy sharing the configuration section."""
+        return copy.deepcopy(self, {id(self.cfg): self.cfg})
 
     def submap_graph(self) -> None:
         """A flat memory has no submaps."""

@@ -12,6 +12,7 @@ The memory is a composition of one shared state (``hierarchy.state``) and the mo
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -47,6 +48,15 @@ class HierarchicalMemory:
         old = self.shared
         self.shared = HierarchyState.empty(old.cfg, old.hcfg)
         self.shared.offload_tmp = old.offload_tmp
+
+    def read_copy(self) -> HierarchicalMemory:
+        """A deep copy sharing the configuration, the folder of offloaded submaps (a copied TemporaryDirectory
+        would delete it when the copy goes) and the level-of-detail shelf (``LodShelf`` copies as itself); the
+        LRU of decoded inactive submaps starts empty (a cache, refilled by the copy's own queries)."""
+        s = self.shared
+        shared: dict[int, object] = {id(x): x for x in (self.config, s.cfg, s.hcfg, s.offload_tmp) if x is not None}
+        shared[id(s.decoded)] = {}
+        return copy.deepcopy(self, shared)
 
     # ------------------------------------------------------------------ counters
     @property
