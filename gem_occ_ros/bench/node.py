@@ -209,6 +209,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "query_ms_p95": float(np.percentile(lat, 95)),
         "query_ms_max": float(lat.max()),
         "query_parts_ms_integrating": family(d_load, "query_ms_mean"),
+        "handler_ms_p95_integrating": float(d_load.get("query_ms_p95", 0.0)),
+        "query_parts_ms_slowest_integrating": family(d_load, "query_ms_slowest"),
         "idle_queries": len(idle),
         "idle_query_ms_p50": float(np.percentile(idle_lat, 50)),
         "idle_query_ms_p95": float(np.percentile(idle_lat, 95)),
@@ -262,6 +264,8 @@ def _table(r: dict[str, Any]) -> str:
             f"{r['query_ms_p50']:.1f} / {r['query_ms_p95']:.1f} / {r['query_ms_max']:.1f} ms ({r['queries']} queries)",
         ),
         ("  in the handler (ms, mean)", _parts(r["query_parts_ms_integrating"])),
+        ("  in the handler p95 (ms)", f"{r['handler_ms_p95_integrating']:.1f}"),
+        ("  slowest in the handler (ms)", _parts(r["query_parts_ms_slowest_integrating"])),
         (
             f"query {r['query_points']} pts idle p50/p95",
             f"{r['idle_query_ms_p50']:.1f} / {r['idle_query_ms_p95']:.1f} ms ({r['idle_queries']} queries)",

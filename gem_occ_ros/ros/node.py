@@ -328,12 +328,14 @@ class GemOccNode(Node):
         extra = {
             "query_ms_last": 1e3 * lat[-1] if lat else 0.0,
             "query_ms_max": 1e3 * max(lat) if lat else 0.0,
+            "query_ms_p95": 1e3 * float(np.percentile(lat, 95)) if lat else 0.0,
             "queries": gate.admitted,
             "queries_waiting": gate.waiting,
             "queries_busy.line_full": gate.refused_full,
             "queries_busy.wait_timeout": gate.refused_timeout,
             "query_wait_ms_max": 1e3 * gate.max_wait_s,
             **{f"query_ms_mean.{k}": v for k, v in self.map_services.query_parts_mean().items()},
+            **{f"query_ms_slowest.{k}": v for k, v in self.map_services.query_parts_slowest().items()},
             **{f"gil_wait_ms.{k}": v for k, v in self._gil_probe.delays_ms().items()},
             **{f"publish_ms.{k}": v for k, v in self._publish_ms.items()},
         }

@@ -207,6 +207,12 @@ class MapServices:
             return {}
         return {k: sum(p[k] for p in parts) / len(parts) for k in parts[0]}
 
+    def query_parts_slowest(self) -> dict[str, float]:
+        """The parts (ms) of the slowest of the recent answered queries: where a query's tail goes; empty before
+        any."""
+        parts = list(self.query_parts)
+        return max(parts, key=lambda p: sum(p.values())) if parts else {}
+
     # -------------------------------------------------------------- save/load
     def save_to(self, full: Path) -> None:
         """Save to ``full`` (the core writes atomically: never a half-written file under the final name)."""

@@ -32,6 +32,10 @@ def test_bench_node_short_run(tmp_path, capsys):
     assert r["idle_queries"] == 5 and r["idle_query_ms_p50"] > 0
     # Where the time goes: the handler's parts, a frame's path outside its integrate, how readers were served.
     assert set(r["query_parts_ms_idle"]) == {"convert", "wait", "map", "fill"}, r
+    # The tail is broken down too: the slowest recent query by its parts, and the handler's p95.
+    slowest = r["query_parts_ms_slowest_integrating"]
+    assert set(slowest) == {"convert", "wait", "map", "fill"}, r
+    assert 0 < sum(slowest.values()) and r["handler_ms_p95_integrating"] > 0, r
     assert {"convert", "queued", "worker_off_cpu"} <= set(r["frame_ms"]), r
     assert r["reads_from_view"] + r["reads_from_map"] > 0, r
     assert r["rclpy_ms"]["request_deserialize"] > 0, r
