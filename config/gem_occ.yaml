@@ -16,6 +16,7 @@ gem_occ:
       noise_b: 0.002
       use_predicted_sigma: true
       min_sigma: 0.015
+      min_sigma_par: 0.015
       max_sigma: 0.033
       tau_m: 9.0
       match_radius: 0.03
@@ -119,6 +120,7 @@ gem_occ:
       max_waiting_queries: 16      # query_occupancy calls in line; more are answered "busy" at once
       query_wait_timeout: 10.0     # s a call may wait for its turn before it is answered "busy"
       read_view_hold: 2.0          # s after a query during which each frame leaves a copy for readers; 0 = none
+      query_threads: 1             # kernel threads of a query_occupancy call / the cloud; 1 = no wait for the worker
       autosave_period: 0.0         # s; 0 = never
       autosave_on_shutdown: false
       autosave_path: autosave.gemocc   # relative to map_dir

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numba as nb
 import numpy as np
 
 from gem_occ_ros.config import MapperConfig
@@ -31,6 +30,7 @@ from gem_occ_ros.core.persistence import read_map_file, write_map_file
 from gem_occ_ros.core.steps import IntegrateStats
 from gem_occ_ros.errors import ConfigError, InputError, MapFormatError
 from gem_occ_ros.hierarchy.memory import HierarchicalMemory
+from gem_occ_ros.kernel_threads import set_kernel_threads
 from gem_occ_ros.memory import BoxAnswer, Memory
 from gem_occ_ros.types import LocalEvidence, Observation, ObservationGroup, QueryResult
 
@@ -71,9 +71,7 @@ class Mapper:
         self.config.mapper.validate(prefix="mapper.")
         self._predictor = predictor
         self._lock = threading.RLock()
-        cfg = self.config.mapper
-        max_threads: int = nb.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # numba.config sets it at runtime
-        nb.set_num_threads(max(1, min(cfg.num_threads, max_threads)))
+        set_kernel_threads(self.config.mapper.num_threads)
         self.memory: Memory = memory if memory is not None else get_memory(self.config)
         self.last_stats = IntegrateStats()
 
@@ -124,6 +122,7 @@ class Mapper:
             check_evidence(ev)
             if not np.isfinite(ev.stamp):
                 raise InputError("LocalEvidence.stamp: must be finite")
+        set_kernel_threads(self.config.mapper.num_threads)
         with self._lock:
             st = self.memory.integrate(evidences)
             self.last_stats = st
@@ -131,24 +130,39 @@ class Mapper:
 
     def maintain(self, *, budget: int | None = None) -> tuple[int, int]:
         """Run one merge / prune pass now (``budget`` Gaussians, default all); returns (merged, pruned)."""
+        set_kernel_threads(self.config.mapper.num_threads)
         with self._lock:
             return self.memory.maintain(budget=budget)
 
     # ------------------------------------------------------------------ queries
-    def query(self, points: np.ndarray) -> QueryResult:
-        """State, label, P_occ and label probability at (N, 3) map-frame points."""
+    def query(self, points: np.ndarray, *, threads: int | None = None) -> QueryResult:
+        """State, label, P_occ and label probability at (N, 3) map-frame points.
+
+        Args:
+            points: (N, 3) map-frame points.
+            threads: Kernel threads of this query (None: ``mapper.num_threads``).
+        """
+        set_kernel_threads(self.config.mapper.num_threads if threads is None else threads)
         with self._lock:
             return self.memory.query(points)
 
     def query_box(
-        self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, exact: bool = False
+        self,
+        bbox_min: np.ndarray,
+        bbox_max: np.ndarray,
+        resolution: float,
+        *,
+        exact: bool = False,
+        threads: int | None = None,
     ) -> BoxAnswer:
         """Dense query: ((nx, ny, nz), result) with cell (i, j, k) at bbox_min + (idx + 0.5) * resolution and
         flat index (i*ny + j)*nz + k, as the QueryOccupancy service.
 
         At a resolution of at least ``hierarchy.lod_voxel`` the hierarchical memory answers inactive submaps from
         their level-of-detail summaries (``hierarchy.lod_queries``); ``exact`` asks for the exact answer anyway.
+        ``threads`` sets the kernel threads of this query (None: ``mapper.num_threads``).
         """
+        set_kernel_threads(self.config.mapper.num_threads if threads is None else threads)
         with self._lock:
             return self.memory.query_box(bbox_min, bbox_max, float(resolution), exact=exact)
 

@@ -159,6 +159,14 @@ class NodeConfig(ConfigSection):
         min=0.0,
         max=3600.0,
     )
+    query_threads: int = param(
+        1,
+        "Kernel threads of the node's point and box reads (query_occupancy calls, the published cloud; clamped to "
+        "the cores): 1 keeps a read from waiting for a core the integrating worker's kernels hold, and a read of up "
+        "to about 1e5 points is no faster with more",
+        min=1,
+        max=64,
+    )
     autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
     autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
     autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")

@@ -276,7 +276,7 @@ class MapAccess:
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         pts = self.transform_to_map(pts, frame_id, stamp_ns)
         with self.reading(want_view=want_view) as m:
-            return m.query(pts)
+            return m.query(pts, threads=self.config.node.query_threads)
 
     def query_box(
         self, bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: float, *, frame_id: str = "", stamp_ns: int = 0
@@ -288,7 +288,12 @@ class MapAccess:
         frame_id = frame_id.lstrip("/")
         if frame_id in ("", self.config.map_frame):
             with self.reading(want_view=True) as m:
-                shape, res = m.query_box(np.asarray(bbox_min, float), np.asarray(bbox_max, float), resolution)
+                shape, res = m.query_box(
+                    np.asarray(bbox_min, float),
+                    np.asarray(bbox_max, float),
+                    resolution,
+                    threads=self.config.node.query_threads,
+                )
             return (int(shape[0]), int(shape[1]), int(shape[2])), res
         # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
         from gem_occ_ros.core.query import box_centres, box_shape
