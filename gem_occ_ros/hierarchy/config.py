@@ -62,6 +62,15 @@ class HierarchyConfig(ConfigSection):
     deactivate_after: int = param(
         6, "A submap leaves the local cache after this many observations without evidence in it", min=1, max=100000
     )
+    deactivate_after_max: int = param(
+        48,
+        "Hysteresis of paging: a submap paged back in within this many observations of leaving the cache "
+        "waits twice as long (up to this) before it leaves again, so a room glimpsed again and again stays "
+        "in the cache instead of being compacted, encoded and filed each time; one that stays away this long "
+        "starts over at deactivate_after. <= deactivate_after = no hysteresis",
+        min=1,
+        max=100000,
+    )
     deactivate_per_frame: int = param(
         1,
         "At most this many expired submaps leave the cache per observation, none on a re-segmentation "

@@ -29,7 +29,7 @@ from gem_occ_ros.core.steps import (
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactGaussians
-from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget
+from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget, expired, note_visit
 from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.topology import track_camera
@@ -57,6 +57,7 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
         if sm is None:
             continue
         if not sm.active:
+            note_visit(s, sm)
             activate(s, sid)
         sm.last_touch = s.frames
         sm.last_update_ns = stamp_ns
@@ -115,19 +116,12 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
         s.pending = segment(s)
         reseg = True
     track_camera(s, np.asarray(evidences[0].T_world_cam, float)[:3, 3])
-    expired = sorted(
-        (
-            sid
-            for sid in s.active_ids
-            if s.frames - s.submaps[sid].last_touch > s.hcfg.deactivate_after and sid != s.current
-        ),
-        key=lambda i: (s.submaps[i].last_touch, i),
-    )
+    leaving = expired(s)
     # Bounded work per frame: no deactivation on a re-segmentation frame, and at most
     # ``deactivate_per_frame`` submaps (the longest untouched first); the others wait a frame in the cache.
-    if not reseg and expired:
+    if not reseg and leaving:
         k = s.hcfg.deactivate_per_frame
-        deactivate(s, *(expired[:k] if k > 0 else expired))
+        deactivate(s, *(leaving[:k] if k > 0 else leaving))
     enforce_budget(s)
     lod.after_observation(s)
     ms["hierarchy"] = _lap(t)
@@ -222,6 +216,7 @@ def fuse_inactive(s: HierarchyState, ids: list[int], own: np.ndarray, obs: Lifte
             rows, {k: v[:n_old] for k, v in fused.items()}, {k: v[n_old:] for k, v in fused.items()}
         )
         sm.num_gaussians = sm.gaussians.n
+        s.recheck.add(sid)  # fusion moves Gaussians, maybe across the room's boundary
         f_lo, f_hi = column_minmax(scratch.mu.astype(np.float64))
         lod.mark(sm, f_lo - lod.gaussian_reach(s), f_hi + lod.gaussian_reach(s))
         if scratch.n > n_old:

@@ -23,7 +23,17 @@ from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
 
-__all__ = ["activate", "compact_config", "deactivate", "enforce_budget", "file_free", "put_inactive", "store_inactive"]
+__all__ = [
+    "activate",
+    "compact_config",
+    "deactivate",
+    "enforce_budget",
+    "expired",
+    "file_free",
+    "note_visit",
+    "put_inactive",
+    "store_inactive",
+]
 
 
 def activate(s: HierarchyState, sid: int) -> None:
@@ -45,6 +55,27 @@ def activate(s: HierarchyState, sid: int) -> None:
     sm.lod = None  # an active submap is answered exactly: no summary while in the cache
 
 
+def note_visit(s: HierarchyState, sm: Submap) -> None:
+    """Paging hysteresis, on an observation that pages inactive submap ``sm`` back in: back within
+    ``deactivate_after_max`` observations of leaving, it lingers twice as long before leaving again (up to
+    that); back later, it starts over at ``deactivate_after``."""
+    base, top = s.hcfg.deactivate_after, max(s.hcfg.deactivate_after, s.hcfg.deactivate_after_max)
+    linger = sm.linger or base
+    soon = sm.left_at >= 0 and s.frames - sm.left_at <= top
+    sm.linger = min(2 * linger, top) if soon else base
+
+
+def expired(s: HierarchyState) -> list[int]:
+    """Active submaps (not the camera's) untouched for longer than they linger, longest untouched first."""
+    out = [
+        sid
+        for sid in s.active_ids
+        if sid != s.current
+        and s.frames - s.submaps[sid].last_touch > (s.submaps[sid].linger or s.hcfg.deactivate_after)
+    ]
+    return sorted(out, key=lambda i: (s.submaps[i].last_touch, i))
+
+
 def deactivate(s: HierarchyState, *ids: int) -> None:
     """Move submaps out of the cache (one pass over the cache and the free cache for all of them)."""
     ids = tuple(i for i in ids if i in s.submaps and s.submaps[i].active)
@@ -62,6 +93,7 @@ def deactivate(s: HierarchyState, *ids: int) -> None:
         if sub.n:
             sm.compacted_stamp = max(sm.compacted_stamp, float(sub.stamp.max()))
         store_inactive(s, sm, sub)
+        sm.left_at = s.frames
         s.events.append(("deactivate", sid, ()))
     s.cache.remove(np.isin(own, ids))
     file_free(s)
@@ -161,6 +193,8 @@ def put_inactive(
     sm.gaussians = g
     sm.num_gaussians = g.n
     sm.wall_ijk = wall_ijk
+    # Encoding rounds centres (a few across a boundary of ownership): the next re-segmentation checks it.
+    s.recheck.add(sm.id)
     if changed is None or sm.lod is None or prev is None or not np.array_equal(prev.anchor, g.anchor):
         lod.mark(sm)
     else:

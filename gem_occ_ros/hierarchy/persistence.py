@@ -41,6 +41,7 @@ def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             "created": sm.created, "num_gaussians": sm.num_gaussians, "active": sm.active,
             # None until compacted: the header is plain JSON (no -Infinity).
             "compacted_stamp": sm.compacted_stamp if np.isfinite(sm.compacted_stamp) else None,
+            "linger": sm.linger, "left_at": sm.left_at,
         }  # fmt: skip
         if sm.gaussians is not None:
             d["float16"] = sm.gaussians.float16
@@ -68,6 +69,7 @@ def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "edges": [e.to_dict() for _, e in sorted(s.edges.items())],
         "seg_voxel": s.seg.voxel if s.seg is not None else s.free.voxel,
         "frames": s.frames, "current": s.current, "cursor": s.cursor, "next_id": s.next_id,
+        "recheck": sorted(s.recheck),
     }  # fmt: skip
     return header, arrays
 
@@ -87,6 +89,7 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
                 area=float(d["area"]), last_touch=int(d["last_touch"]), last_update_ns=int(d["last_update_ns"]),
                 floor_level=int(d["floor_level"]), created=int(d["created"]), num_gaussians=int(d["num_gaussians"]),
                 compacted_stamp=-np.inf if d.get("compacted_stamp") is None else float(d["compacted_stamp"]),
+                linger=int(d.get("linger", 0)), left_at=int(d.get("left_at", -1)),
             )  # fmt: skip
             if not d["active"]:
                 g = {k: arrays[f"hier_s{sid}_{k}"] for k in FIELDS}
@@ -129,6 +132,9 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
         s.current = int(header["current"])
         s.cursor = int(header["cursor"])
         s.next_id = int(header["next_id"])
+        # Files without the list: every inactive submap is re-assigned in full (the same outcome, slower).
+        recheck = header.get("recheck", [i for i, sm in s.submaps.items() if not sm.active])
+        s.recheck = {int(i) for i in recheck}
     except (KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
     # Maps written without summaries (or with another lod_voxel) get them now.

@@ -81,6 +81,7 @@ def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
         return
     ijk, labels = seg.open_voxels()
     keys = pack_keys(ijk)
+    old_seg, old_ids = s.seg, s.seg_ids
     label_to_id = match_ids(s, keys, labels, seg)
     seg.owner = seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner
     seg.open_labels = np.zeros((0, 0, 0), np.int16)  # not needed past this point
@@ -90,7 +91,7 @@ def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
     s.region_keys = keys[order]
     s.region_ids = label_to_id[labels[order]].astype(np.int32)
     _update_submaps(s, seg, label_to_id)
-    reassign(s)
+    reassign(s, changed=owner_changes(old_seg, old_ids, seg, label_to_id))
     update_edges(s, seg, label_to_id)
     update_levels(s)
 
@@ -172,9 +173,55 @@ def _update_submaps(s: HierarchyState, seg: Segmentation, label_to_id: np.ndarra
             sm.hi = np.maximum(sm.hi, info.hi)
 
 
-def reassign(s: HierarchyState) -> None:
+class OwnerChanges:
+    """Where the owning submap of the segmentation grid changed between two segmentations (on the new
+    grid's voxels; the old grid's voxels the new one lacks count as changed)."""
+
+    def __init__(self, seg: Segmentation, diff: np.ndarray) -> None:
+        self.seg = seg
+        self.diff = diff
+
+    def meets(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether a point in the box [lo, hi] (m) may have another owner than before."""
+        inv = 1.0 / self.seg.voxel
+        a = np.floor(np.asarray(lo, np.float64) * inv).astype(np.int64) - self.seg.origin - 1
+        b = np.floor(np.asarray(hi, np.float64) * inv).astype(np.int64) - self.seg.origin + 2
+        shape = np.asarray(self.diff.shape)
+        if np.any(a < 0) or np.any(b > shape):
+            return True  # partly outside the new grid, where the old one may have had an owner
+        return bool(self.diff[a[0] : b[0], a[1] : b[1], a[2] : b[2]].any())
+
+
+def owner_changes(
+    old: Segmentation | None, old_ids: np.ndarray, new: Segmentation, new_ids: np.ndarray
+) -> OwnerChanges | None:
+    """The voxels whose owning submap differs between segmentations ``old`` and ``new`` (with their label ->
+    submap id maps); None when they cannot be compared voxel by voxel (no old one, another voxel)."""
+    if old is None or old.voxel != new.voxel or old.owner.ndim != 3:
+        return None
+    ids_new = new_ids[np.minimum(new.owner, len(new_ids) - 1)]
+    ids_old = np.zeros_like(ids_new)
+    off = np.asarray(old.origin, np.int64) - np.asarray(new.origin, np.int64)
+    lo = np.maximum(off, 0)
+    hi = np.minimum(off + old.owner.shape, ids_new.shape)
+    if np.any(off < 0) or np.any(off + old.owner.shape > ids_new.shape):
+        return None  # the new grid does not cover the old one: the old owners outside it changed
+    if np.all(hi > lo):
+        src = tuple(slice(int(a - o), int(b - o)) for a, b, o in zip(lo, hi, off))
+        dst = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
+        ids_old[dst] = old_ids[np.minimum(old.owner[src], len(old_ids) - 1)]
+    return OwnerChanges(new, ids_new != ids_old)
+
+
+def reassign(s: HierarchyState, *, changed: OwnerChanges | None = None) -> None:
     """Put every Gaussian where its owner is: cache Gaussians of inactive owners re-activate them,
-    inactive submaps' Gaussians owned by another submap move there."""
+    inactive submaps' Gaussians owned by another submap move there.
+
+    ``changed``: where ownership changed since the last re-segmentation. An inactive submap whose bounds
+    meet none of it and whose Gaussians are the ones the last check left (not in ``s.recheck``; free-space
+    carving changes no centre) is skipped: its Gaussians have the owners they had then, when at most the
+    flicker allowance had another, so checking it would move nothing. None: every inactive submap is checked.
+    """
     if s.cache.n:
         own = s.owner(s.cache.mu)
         inactive = [int(i) for i in np.unique(own) if i in s.submaps and not s.submaps[int(i)].active]
@@ -185,9 +232,16 @@ def reassign(s: HierarchyState) -> None:
                 file_into(s, s.submaps[o], {k: v[own[out] == o] for k, v in arrays.items()})
             s.cache.remove(out)
     for sid in [i for i, sm in s.submaps.items() if not sm.active]:
-        g = s.submaps[sid].gaussians
-        if g is None or g.offloaded or g.n == 0:
+        sm = s.submaps[sid]
+        g = sm.gaussians
+        if g is None or g.n == 0:
             continue
+        if g.offloaded:
+            s.recheck.add(sid)  # checked once paged in
+            continue
+        if changed is not None and sid not in s.recheck and not changed.meets(sm.lo, sm.hi):
+            continue
+        s.recheck.discard(sid)
         own = s.owner(g.centres())
         moved = (own != sid) & (own > 0) & np.isin(own, list(s.submaps))
         # A few Gaussians on a boundary that flickers between segmentations stay where they are (queries

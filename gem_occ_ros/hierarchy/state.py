@@ -71,6 +71,9 @@ class HierarchyState:
         offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
         lod_ms: Wall time (ms) spent refreshing level-of-detail summaries so far.
         lod_shelf: Summaries computed by this memory or its copies (shared with them).
+        recheck: Inactive submaps whose Gaussians changed since the last re-segmentation checked them
+            (stored, filed into, fused, coarsened, or offloaded through one): the next checks their owners
+            in full (``resegment.reassign``).
     """
 
     cfg: CoreConfig
@@ -97,6 +100,7 @@ class HierarchyState:
     offload_tmp: tempfile.TemporaryDirectory[str] | None = None
     lod_ms: float = 0.0
     lod_shelf: LodShelf = field(default_factory=LodShelf)
+    recheck: set[int] = field(default_factory=set)
 
     @classmethod
     def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:

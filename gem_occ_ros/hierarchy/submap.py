@@ -34,6 +34,9 @@ class Submap:
         floor_level: Storey index.
         created: Observation index it was created at.
         compacted_stamp: Latest Gaussian stamp at its last compaction (Gaussians updated later are new to it).
+        linger: Observations without evidence before it leaves the cache (0 = ``hierarchy.deactivate_after``;
+            grown by the paging hysteresis, ``paging.note_visit``).
+        left_at: Observation index it last left the cache at (-1 = never).
         lod: Its level-of-detail summary while inactive (None while active or until built; stale while
             ``lod_token``: ``hierarchy.lod``).
         lod_dirty: (2, 3) box (m) where ``lod`` is stale (None: all of it, when ``lod_token``).
@@ -54,6 +57,8 @@ class Submap:
     floor_level: int = 0
     created: int = 0
     compacted_stamp: float = -np.inf
+    linger: int = 0
+    left_at: int = -1
     lod: LodSummary | None = None
     lod_dirty: np.ndarray | None = None
     lod_token: int = 0
