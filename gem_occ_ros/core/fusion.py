@@ -1,11 +1,14 @@
 """Causal fusion of one observation's evidence into a GaussianStore (Appendix B.2).
 
-1. Match: each evidence i looks at the memory Gaussians in those of the 2x2x2 hash cells nearest its centre
-   that come within ``match_radius`` of it (``near_pair``: about half of them), keeps
-   those within ``match_radius`` and takes the one with the smallest d_M = d^T Sigma_j^-1 d, if d_M < tau_m
-   (ties to the lower index). Matching sees the memory as it was before this observation.
-2. Fuse: evidence matched to the same memory Gaussian j is grouped by a stable counting sort on j, and the
-   group is fused in one step, as one combined evidence: w' = lambda w + sum eta_i,
+1. Match: each evidence i keeps the memory Gaussians within ``match_radius`` of it and takes the one with
+   the smallest d_M = d^T Sigma_j^-1 d, if d_M < tau_m (ties to the lower index). Candidates are found per
+   run of neighbouring evidences (consecutive pixels whose bounding box stays within hash_cell - 2 radius):
+   the Gaussians of the run's box widened by the radius are gathered from the hash once, so each evidence
+   tests a few nearby Gaussians instead of whole 0.1 m cells. Matching sees the memory as it was before
+   this observation.
+2. Fuse: evidence matched to the same memory Gaussian j is grouped by a stable counting sort on j (one
+   sort and one parallel pass together with the bins of step 3), and the group is fused in one step, as
+   one combined evidence: w' = lambda w + sum eta_i,
    mu' = (lambda w mu + sum eta_i mu_i) / w', p' = (lambda w p + sum eta_i p_i) / w',
    Sigma' = [lambda w (Sigma + d d^T) + sum eta_i (Sigma_i + d_i d_i^T)] / w' (moment-consistent), n += 1,
    l = clamp(l + mean(eta_i) Delta l_occ). With one evidence this is exactly B.2; with several it is B.2
@@ -32,7 +35,7 @@ import numpy as np
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
 from gem_occ_ros.core.gaussian_math import quad6
-from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, near_pair, new_table
+from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, new_table
 from gem_occ_ros.core.store import GaussianStore
 
 __all__ = ["FuseStats", "fuse_evidence", "match_evidence"]
@@ -49,29 +52,53 @@ class FuseStats:
 
 
 _MATCH_BLOCK = 256  # evidences per parallel task; neighbouring pixels mostly search the same hash cells
+_RUN_CANDIDATES = 512  # candidates one run keeps in its buffer; a run with more reads them from the lists
+
+
+@nb.njit(cache=True, inline="always")
+def _better(d: float, g: int, bestd: float, best: int) -> bool:
+    # Smallest d_M wins, ties to the lower index: the answer does not depend on the order candidates come in.
+    return d < bestd or (d == bestd and best >= 0 and g < best)
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
 def _match(
     ev_mu: np.ndarray, mu: np.ndarray, prec: np.ndarray, keys: np.ndarray, heads: np.ndarray, nxt: np.ndarray,
-    inv_cell: float, radius2: float, tau_m: float,
+    inv_cell: float, radius2: float, tau_m: float, run_extent: float,
 ) -> np.ndarray:  # fmt: skip
     m = ev_mu.shape[0]
     target = np.full(m, -1, dtype=np.int64)
-    r_cells = math.sqrt(radius2) * inv_cell
+    # Slack keeps a centre that passes the radius test after float rounding inside the run's box.
+    r = math.sqrt(radius2) + 1e-9
     n_blocks = (m + _MATCH_BLOCK - 1) // _MATCH_BLOCK
     for b in nb.prange(n_blocks):
-        # Evidence comes in pixel order, so consecutive evidences usually search the same cells: their
-        # hash slots are looked up once per change of the cell range, not once per evidence.
-        slots = np.empty(8, dtype=np.int64)
+        cand = np.empty((_RUN_CANDIDATES, 3), dtype=np.float64)
+        cand_g = np.empty(_RUN_CANDIDATES, dtype=np.int64)
+        slots = np.empty(27, dtype=np.int64)
         n_slots = 0
         prev = (1 << 40, 0, 0, 0, 0, 0)
-        for i in range(b * _MATCH_BLOCK, min(m, (b + 1) * _MATCH_BLOCK)):
-            x, y, z = ev_mu[i, 0], ev_mu[i, 1], ev_mu[i, 2]
-            # Only those of the 2x2x2 nearest cells that come within the radius (about half of them).
-            x0, x1 = near_pair(x * inv_cell, r_cells)
-            y0, y1 = near_pair(y * inv_cell, r_cells)
-            z0, z1 = near_pair(z * inv_cell, r_cells)
+        i = b * _MATCH_BLOCK
+        end = min(m, (b + 1) * _MATCH_BLOCK)
+        while i < end:
+            # A run: consecutive evidences (neighbouring pixels) whose bounding box stays within run_extent.
+            # Its candidates, the Gaussians of the box widened by the radius, are gathered once from the
+            # hash lists into a small contiguous buffer; each evidence of the run then scans only those.
+            lx = hx = ev_mu[i, 0]
+            ly = hy = ev_mu[i, 1]
+            lz = hz = ev_mu[i, 2]
+            j = i + 1
+            while j < end:
+                nlx, nhx = min(lx, ev_mu[j, 0]), max(hx, ev_mu[j, 0])
+                nly, nhy = min(ly, ev_mu[j, 1]), max(hy, ev_mu[j, 1])
+                nlz, nhz = min(lz, ev_mu[j, 2]), max(hz, ev_mu[j, 2])
+                if nhx - nlx > run_extent or nhy - nly > run_extent or nhz - nlz > run_extent:
+                    break
+                lx, hx, ly, hy, lz, hz = nlx, nhx, nly, nhy, nlz, nhz
+                j += 1
+            lx, hx, ly, hy, lz, hz = lx - r, hx + r, ly - r, hy + r, lz - r, hz + r
+            x0, x1 = int(np.floor(lx * inv_cell)), int(np.floor(hx * inv_cell))
+            y0, y1 = int(np.floor(ly * inv_cell)), int(np.floor(hy * inv_cell))
+            z0, z1 = int(np.floor(lz * inv_cell)), int(np.floor(hz * inv_cell))
             rng = (x0, x1, y0, y1, z0, z1)
             if rng != prev:
                 prev = rng
@@ -83,56 +110,99 @@ def _match(
                             if s >= 0:
                                 slots[n_slots] = s
                                 n_slots += 1
-            best = -1
-            bestd = tau_m
-            for k in range(n_slots):
-                g = heads[slots[k]]
-                while g >= 0:
-                    ex = x - mu[g, 0]
-                    ey = y - mu[g, 1]
-                    ez = z - mu[g, 2]
-                    if ex * ex + ey * ey + ez * ez <= radius2:
-                        d = quad6(prec[g], ex, ey, ez)
-                        if d < bestd or (d == bestd and best >= 0 and g < best):
-                            bestd = d
-                            best = g
+            n_c = 0
+            for t in range(n_slots):
+                g = heads[slots[t]]
+                while g >= 0 and n_c <= _RUN_CANDIDATES:
+                    px, py, pz = mu[g, 0], mu[g, 1], mu[g, 2]
+                    if lx <= px <= hx and ly <= py <= hy and lz <= pz <= hz:
+                        if n_c < _RUN_CANDIDATES:
+                            cand[n_c, 0] = px
+                            cand[n_c, 1] = py
+                            cand[n_c, 2] = pz
+                            cand_g[n_c] = g
+                        n_c += 1
                     g = nxt[g]
-            target[i] = best
+            for e in range(i, j):
+                x, y, z = ev_mu[e, 0], ev_mu[e, 1], ev_mu[e, 2]
+                best = -1
+                bestd = tau_m
+                if n_c <= _RUN_CANDIDATES:
+                    for k in range(n_c):
+                        ex = x - cand[k, 0]
+                        ey = y - cand[k, 1]
+                        ez = z - cand[k, 2]
+                        if ex * ex + ey * ey + ez * ez <= radius2:
+                            g = cand_g[k]
+                            d = quad6(prec[g], ex, ey, ez)
+                            if _better(d, g, bestd, best):
+                                bestd = d
+                                best = g
+                else:
+                    for t in range(n_slots):
+                        g = heads[slots[t]]
+                        while g >= 0:
+                            ex = x - mu[g, 0]
+                            ey = y - mu[g, 1]
+                            ez = z - mu[g, 2]
+                            if ex * ex + ey * ey + ez * ez <= radius2:
+                                d = quad6(prec[g], ex, ey, ez)
+                                if _better(d, g, bestd, best):
+                                    bestd = d
+                                    best = g
+                            g = nxt[g]
+                target[e] = best
+            i = j
     return target
 
 
 @nb.njit(cache=True, nogil=True)
-def _group(labels: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
-    # Stable counting sort: members of group g are order[starts[g]:starts[g+1]], in input order.
-    starts = np.zeros(n_groups + 1, dtype=np.int64)
+def _group(labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # Stable counting sort, groups numbered by first appearance: group t (label dest[t]) has members
+    # order[starts[t]:starts[t+1]], in input order. Numbered so, consecutive groups read neighbouring
+    # evidence (pixels), which keeps the fusion pass in cache.
+    group_of = np.full(n_labels, -1, dtype=np.int64)
+    dest = np.empty(labels.shape[0], dtype=np.int64)
+    size = np.zeros(labels.shape[0] + 1, dtype=np.int64)
+    n_used = 0
     for i in range(labels.shape[0]):
-        if labels[i] >= 0:
-            starts[labels[i] + 1] += 1
-    for g in range(n_groups):
-        starts[g + 1] += starts[g]
-    fill = starts[:-1].copy()
-    order = np.empty(starts[n_groups], dtype=np.int64)
+        lab = labels[i]
+        if lab < 0:
+            continue
+        t = group_of[lab]
+        if t < 0:
+            t = n_used
+            group_of[lab] = t
+            dest[t] = lab
+            n_used += 1
+        size[t + 1] += 1
+    starts = np.cumsum(size[: n_used + 1])
+    fill = starts[:n_used].copy()
+    order = np.empty(starts[n_used], dtype=np.int64)
     for i in range(labels.shape[0]):
-        g = labels[i]
-        if g >= 0:
-            order[fill[g]] = i
-            fill[g] += 1
-    return order, starts
+        lab = labels[i]
+        if lab >= 0:
+            t = group_of[lab]
+            order[fill[t]] = i
+            fill[t] += 1
+    return order, starts, dest[:n_used].copy()
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
 def _fuse_groups(
-    order: np.ndarray, starts: np.ndarray, dest: np.ndarray, has_prior: bool, ev_mu: np.ndarray, ev_cov: np.ndarray,
+    order: np.ndarray, starts: np.ndarray, dest: np.ndarray, n_prior: int, ev_mu: np.ndarray, ev_cov: np.ndarray,
     ev_prob: np.ndarray, ev_eta: np.ndarray,
     mu: np.ndarray, cov: np.ndarray, logodds: np.ndarray, prob: np.ndarray, weight: np.ndarray, count: np.ndarray,
     free_count: np.ndarray, stamp: np.ndarray,
     lam: float, dl_occ: float, lmin: float, lmax: float, max_var: float, now: float,
 ) -> None:  # fmt: skip
-    # Group t (members order[starts[t]:starts[t+1]]) is fused into Gaussian dest[t]; a group without prior
-    # (has_prior False) is a new Gaussian written at dest[t]. Each group writes only its own row: race free.
+    # Group t (members order[starts[t]:starts[t+1]]) is fused into Gaussian dest[t]; a group with
+    # dest[t] >= n_prior has no prior and is a new Gaussian written at dest[t]. Each group writes only its
+    # own row: race free.
     n_c = ev_prob.shape[1]
     for t in nb.prange(dest.shape[0]):
         j = dest[t]
+        has_prior = j < n_prior
         a = lam * weight[j] if has_prior else 0.0
         s0 = starts[t]
         s1 = starts[t + 1]
@@ -214,8 +284,9 @@ def _fuse_groups(
 
 
 @nb.njit(cache=True, nogil=True)
-def _bin_unmatched(ev_mu: np.ndarray, target: np.ndarray, inv_vox: float) -> tuple[np.ndarray, int]:
-    # Group id per unmatched evidence, numbered in order of first appearance (pixel order): deterministic.
+def _labels(ev_mu: np.ndarray, target: np.ndarray, n_prior: int, inv_vox: float) -> tuple[np.ndarray, int]:
+    # Row each evidence fuses into: its match, or n_prior + the bin of unmatched evidence it falls in, bins
+    # numbered in order of first appearance (pixel order): deterministic. Returns (rows, new bins).
     m = ev_mu.shape[0]
     n_un = 0
     for i in range(m):
@@ -223,7 +294,7 @@ def _bin_unmatched(ev_mu: np.ndarray, target: np.ndarray, inv_vox: float) -> tup
             n_un += 1
     keys = new_table(4 * n_un + 16)
     gid = np.full(keys.shape[0], -1, dtype=np.int64)
-    label = np.full(m, -1, dtype=np.int64)
+    label = target.copy()
     n_groups = 0
     for i in range(m):
         if target[i] >= 0:
@@ -237,7 +308,7 @@ def _bin_unmatched(ev_mu: np.ndarray, target: np.ndarray, inv_vox: float) -> tup
         if new:
             gid[s] = n_groups
             n_groups += 1
-        label[i] = gid[s]
+        label[i] = n_prior + gid[s]
     return label, n_groups
 
 
@@ -246,9 +317,12 @@ def match_evidence(store: GaussianStore, batch: EvidenceBatch, cfg: CoreConfig) 
     if len(batch) == 0 or store.n == 0:
         return np.full(len(batch), -1, dtype=np.int64)
     _, nxt, keys, heads = store.hash_arrays
+    # A run's box, widened by the radius on both sides, then spans at most 2 hash cells per axis.
+    run_extent = max(store.cell_size - 2.0 * cfg.match_radius, 0.0)
     return _match(
-        batch.mu, store.mu, store.prec, keys, heads, nxt, store.inv_cell, cfg.match_radius**2, float(cfg.tau_m)
-    )
+        batch.mu, store.mu, store.prec, keys, heads, nxt, store.inv_cell, cfg.match_radius**2, float(cfg.tau_m),
+        run_extent,
+    )  # fmt: skip
 
 
 def fuse_evidence(
@@ -266,37 +340,28 @@ def fuse_evidence(
     if target is None:
         target = match_evidence(store, batch, cfg)
     s = store
-    common = (
-        batch.mu, batch.cov, batch.prob, batch.eta.astype(np.float64),
+    n0 = s.n
+    rows, n_new = _labels(batch.mu, target, n0, 1.0 / cfg.insert_voxel)
+    order, starts, dest = _group(rows, n0 + n_new)
+    s.reserve(n_new)
+    r = s.raw
+    # One pass fuses matched groups into their Gaussians and writes each new bin at row n0 + bin.
+    _fuse_groups(
+        order, starts, dest, n0, batch.mu, batch.cov, batch.prob, batch.eta.astype(np.float64),
+        r("mu"), r("cov"), r("logodds"), r("prob"), r("weight"), r("count"), r("free_count"), r("stamp"),
+        float(cfg.decay), float(cfg.dl_occ), float(cfg.logodds_min), float(cfg.logodds_max), cfg.max_sigma**2,
+        float(stamp),
     )  # fmt: skip
-    law = (float(cfg.decay), float(cfg.dl_occ), float(cfg.logodds_min), float(cfg.logodds_max), cfg.max_sigma**2)
-    matched = target >= 0
-    stats.matched = int(matched.sum())
-    if stats.matched:
-        order, starts = _group(target, s.n)
-        sizes = np.diff(starts)
-        dest = np.flatnonzero(sizes > 0)
-        # Compact the per-Gaussian offsets to the updated Gaussians only.
-        st = np.concatenate([starts[dest], [starts[-1]]])
-        _fuse_groups(
-            order, st, dest, True, *common,
-            s.mu, s.cov, s.logodds, s.prob, s.weight, s.count, s.free_count, s.stamp,
-            *law, float(stamp),
-        )  # fmt: skip
-        stats.updated = int(dest.size)
-        s.refresh_precisions(dest)
-        s.relink(dest)
-    if stats.matched < len(batch):
-        label, n_new = _bin_unmatched(batch.mu, target, 1.0 / cfg.insert_voxel)
-        order, starts = _group(label, n_new)
-        s.reserve(n_new)
-        dest = np.arange(s.n, s.n + n_new, dtype=np.int64)
-        r = s.raw
-        _fuse_groups(
-            order, starts, dest, False, *common,
-            r("mu"), r("cov"), r("logodds"), r("prob"), r("weight"), r("count"), r("free_count"), r("stamp"),
-            *law, float(stamp),
-        )  # fmt: skip
+    prior = dest < n0
+    # Ascending, as the hash's relinking and the precision refresh walk them.
+    updated = np.sort(dest[prior])
+    n_upd = int(updated.size)
+    stats.matched = int(np.count_nonzero(target >= 0))
+    stats.updated = n_upd
+    if n_upd:
+        s.refresh_precisions(updated)
+        s.relink(updated)
+    if n_new:
         s.commit_appended(n_new)
-        stats.inserted = int(n_new)
+    stats.inserted = int(n_new)
     return stats
