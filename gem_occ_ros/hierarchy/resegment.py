@@ -175,7 +175,7 @@ def _update_submaps(s: HierarchyState, seg: Segmentation, label_to_id: np.ndarra
 
 class OwnerChanges:
     """Where the owning submap of the segmentation grid changed between two segmentations (on the new
-    grid's voxels; the old grid's voxels the new one lacks count as changed)."""
+    grid's voxels, which cover the old grid's: ``owner_changes``)."""
 
     def __init__(self, seg: Segmentation, diff: np.ndarray) -> None:
         self.seg = seg
@@ -186,9 +186,10 @@ class OwnerChanges:
         inv = 1.0 / self.seg.voxel
         a = np.floor(np.asarray(lo, np.float64) * inv).astype(np.int64) - self.seg.origin - 1
         b = np.floor(np.asarray(hi, np.float64) * inv).astype(np.int64) - self.seg.origin + 2
-        shape = np.asarray(self.diff.shape)
-        if np.any(a < 0) or np.any(b > shape):
-            return True  # partly outside the new grid, where the old one may have had an owner
+        # Outside the new grid (which covers the old one) a point has no owner in either.
+        a, b = np.maximum(a, 0), np.minimum(b, self.diff.shape)
+        if np.any(b <= a):
+            return False
         return bool(self.diff[a[0] : b[0], a[1] : b[1], a[2] : b[2]].any())
 
 
