@@ -34,6 +34,7 @@ from scipy import ndimage
 
 from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.spatial_hash import EMPTY_KEY, unpack_key
+from gem_occ_ros.hierarchy.seg_grid import bfs, core_mask, footprint_columns, label_components
 
 __all__ = ["Opening", "SegmentInfo", "Segmentation", "segment_rooms"]
 
@@ -262,94 +263,8 @@ def _faces_kernel(bits: np.ndarray, open_: np.ndarray, last: np.ndarray, shifts:
     return faces
 
 
-@nb.njit(cache=True, inline="always")
-def _neighbour(c: int, d: int, nx: int, ny: int, nz: int) -> tuple[int, int]:
-    """Flat index of 6-neighbour ``d`` (-x, +x, -y, +y, -z, +z) of flat voxel ``c`` and the lower of the two
-    (where their face is stored); (-1, -1) off the grid."""
-    syz = ny * nz
-    axis = d // 2
-    step = syz if axis == 0 else (nz if axis == 1 else 1)
-    size = nx if axis == 0 else (ny if axis == 1 else nz)
-    pos = c // syz if axis == 0 else ((c // nz) % ny if axis == 1 else c % nz)
-    if d % 2 == 0:
-        return (-1, -1) if pos == 0 else (c - step, c - step)
-    return (-1, -1) if pos == size - 1 else (c + step, c)
-
-
-@nb.njit(cache=True, inline="always")
-def _face_open(faces: np.ndarray, d: int, lo: int, ny: int, nz: int) -> bool:
-    return faces[d // 2, lo // (ny * nz), (lo // nz) % ny, lo % nz]
-
-
-@nb.njit(cache=True)
-def _label_components(mask: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
-    """6-connected components of ``mask`` through passable faces, numbered 1.. in raster order of their first
-    voxel (as ``scipy.ndimage.label`` numbers them); returns (int32 labels, count)."""
-    nx, ny, nz = mask.shape
-    n = nx * ny * nz
-    lab = np.zeros(mask.shape, dtype=np.int32)
-    flat = lab.reshape(n)
-    m = mask.reshape(n)
-    queue = np.empty(n, dtype=np.int64)
-    count = 0
-    for s in range(n):
-        if not m[s] or flat[s]:
-            continue
-        count += 1
-        flat[s] = count
-        head, tail = 0, 1
-        queue[0] = s
-        while head < tail:
-            c = queue[head]
-            head += 1
-            for d in range(6):
-                q, lo = _neighbour(c, d, nx, ny, nz)
-                if q >= 0 and m[q] and flat[q] == 0 and _face_open(faces, d, lo, ny, nz):
-                    flat[q] = count
-                    queue[tail] = q
-                    tail += 1
-    return lab, count
-
-
-@nb.njit(cache=True)
-def _bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces: bool) -> None:
-    """Multi-source breadth-first label growth, 6-connected, through ``passable`` voxels (in place), and
-    with ``use_faces`` only through passable faces (``_passable_faces``)."""
-    nx, ny, nz = labels.shape
-    n = nx * ny * nz
-    flat = labels.reshape(n)
-    pas = passable.reshape(n)
-    queue = np.empty(n, dtype=np.int64)
-    head = 0
-    tail = 0
-    for i in range(n):
-        if flat[i] > 0:
-            queue[tail] = i
-            tail += 1
-    while head < tail:
-        c = queue[head]
-        head += 1
-        lab = flat[c]
-        for d in range(6):
-            q, lo = _neighbour(c, d, nx, ny, nz)
-            if q < 0 or flat[q] != 0 or not pas[q]:
-                continue
-            if use_faces and not _face_open(faces, d, lo, ny, nz):
-                continue
-            flat[q] = lab
-            queue[tail] = q
-            tail += 1
-
-
 def _footprint_areas(lab: np.ndarray, n_lab: int, voxel: float) -> np.ndarray:
-    ijk = np.argwhere(lab > 0)
-    if len(ijk) == 0:
-        return np.zeros(n_lab + 1)
-    ls = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]].astype(np.int64)
-    _, ny, _ = lab.shape
-    cols = np.unique((ls * lab.shape[0] + ijk[:, 0]) * ny + ijk[:, 1])
-    per = np.bincount(cols // (lab.shape[0] * ny), minlength=n_lab + 1)
-    return per.astype(np.float64) * voxel * voxel
+    return footprint_columns(lab, n_lab).astype(np.float64) * voxel * voxel
 
 
 def segment_rooms(
@@ -397,8 +312,8 @@ def segment_rooms(
     open_ = (bits != 0) & ~wall
     faces = _passable_faces(bits, open_, bit_factor)
 
-    core = open_ & (_horizontal_wall_distance(wall) * voxel > 0.5 * door_width)
-    lab, n_lab = _label_components(core, faces)
+    core = core_mask(open_, wall, voxel=voxel, radius=0.5 * door_width)
+    lab, n_lab = label_components(core, faces)
     if n_lab:
         areas = _footprint_areas(lab, n_lab, voxel)
         small = np.flatnonzero(areas < min_room_area)
@@ -415,10 +330,10 @@ def segment_rooms(
         n_lab = 1 if open_.any() else 0
         if n_lab == 0:
             return None
-    _bfs(lab, open_, faces, True)
+    bfs(lab, open_, faces, True)
     open_labels = np.where(open_, lab, 0).astype(np.int32)
     owner = lab.copy()
-    _bfs(owner, np.ones(shape, dtype=bool), faces, False)
+    bfs(owner, np.ones(shape, dtype=bool), faces, False)
 
     seg = Segmentation(origin=origin, voxel=float(voxel), owner=owner, open_labels=open_labels)
     areas = _footprint_areas(open_labels, n_lab, voxel)
@@ -431,18 +346,6 @@ def segment_rooms(
         seg.segments[label] = SegmentInfo(label, int(counts[label]), float(areas[label]), float(lo[2]), lo, hi)
     seg.openings = _openings(open_labels, faces, origin, voxel, min_opening_voxels)
     return seg
-
-
-def _horizontal_wall_distance(wall: np.ndarray) -> np.ndarray:
-    """Distance (voxels) of every voxel to the nearest wall voxel of its own z-slice (inf in a slice without).
-
-    Walls, door frames and tall furniture bound free space sideways; slice by slice is half the work of a 3-D
-    transform with a huge z sampling, with the same distances.
-    """
-    dist = np.full(wall.shape, np.inf)
-    for k in np.flatnonzero(wall.any(axis=(0, 1))):
-        dist[:, :, k] = ndimage.distance_transform_edt(~wall[:, :, k])
-    return dist
 
 
 def _openings(
