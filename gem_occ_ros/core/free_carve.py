@@ -51,8 +51,10 @@ def _octant_bits() -> np.ndarray:
 
 
 @nb.njit(cache=True, nogil=True)
-def _pyramid(limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    h, w = limit.shape
+def _pyramid(
+    depth: np.ndarray, sig: np.ndarray, k_margin: np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    h, w = depth.shape
     nlev, hh, ww, total = 1, h, w, h * w
     while hh > 1 or ww > 1:
         hh, ww = (hh + 1) // 2, (ww + 1) // 2
@@ -65,9 +67,14 @@ def _pyramid(limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     ws = np.zeros(nlev, dtype=np.int64)
     hs = np.zeros(nlev, dtype=np.int64)
     ws[0], hs[0] = w, h
+    zero = np.float32(0.0)
     for v in range(h):
         for u in range(w):
-            e = limit[v, u]
+            # float32 throughout, as the limit E = max(d - k sig, 0) (0 where d is invalid) is defined.
+            d = depth[v, u]
+            e = d - k_margin * sig[v, u] if d > zero else zero
+            if e < zero:
+                e = zero
             lo[v * w + u] = e
             lov[v * w + u] = e if e > 0 else np.float32(np.inf)
             hi[v * w + u] = e
@@ -106,9 +113,9 @@ def free_limit_pyramid(
         another, level L at ``offsets[L]`` with ``widths[L]`` x ``heights[L]`` blocks of 2^L x 2^L pixels;
         ``valid`` is the image itself (flat) with +inf at invalid pixels.
     """
-    d = np.asarray(depth, dtype=np.float32)
-    limit = np.where(d > 0, np.maximum(d - np.float32(k_margin) * np.asarray(sig, np.float32), 0), 0)
-    return _pyramid(limit.astype(np.float32))
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    s = np.ascontiguousarray(sig, dtype=np.float32)
+    return _pyramid(d, s, np.float32(k_margin))
 
 
 @nb.njit(cache=True, inline="always")

@@ -72,7 +72,8 @@ def _match(
     r = math.sqrt(radius2) + 1e-9
     n_blocks = (m + _MATCH_BLOCK - 1) // _MATCH_BLOCK
     for b in nb.prange(n_blocks):
-        cand = np.empty((_RUN_CANDIDATES, 3), dtype=np.float64)
+        # Per candidate: centre, then its inverse covariance (read once per run, not once per evidence).
+        cand = np.empty((_RUN_CANDIDATES, 9), dtype=np.float64)
         cand_g = np.empty(_RUN_CANDIDATES, dtype=np.int64)
         slots = np.empty(27, dtype=np.int64)
         n_slots = 0
@@ -91,7 +92,8 @@ def _match(
                 nlx, nhx = min(lx, ev_mu[j, 0]), max(hx, ev_mu[j, 0])
                 nly, nhy = min(ly, ev_mu[j, 1]), max(hy, ev_mu[j, 1])
                 nlz, nhz = min(lz, ev_mu[j, 2]), max(hz, ev_mu[j, 2])
-                if nhx - nlx > run_extent or nhy - nly > run_extent or nhz - nlz > run_extent:
+                # Bitwise on purpose: one branch instead of three hard-to-predict ones.
+                if (nhx - nlx > run_extent) | (nhy - nly > run_extent) | (nhz - nlz > run_extent):
                     break
                 lx, hx, ly, hy, lz, hz = nlx, nhx, nly, nhy, nlz, nhz
                 j += 1
@@ -115,11 +117,13 @@ def _match(
                 g = heads[slots[t]]
                 while g >= 0 and n_c <= _RUN_CANDIDATES:
                     px, py, pz = mu[g, 0], mu[g, 1], mu[g, 2]
-                    if lx <= px <= hx and ly <= py <= hy and lz <= pz <= hz:
+                    if (px >= lx) & (px <= hx) & (py >= ly) & (py <= hy) & (pz >= lz) & (pz <= hz):
                         if n_c < _RUN_CANDIDATES:
                             cand[n_c, 0] = px
                             cand[n_c, 1] = py
                             cand[n_c, 2] = pz
+                            for q in range(6):
+                                cand[n_c, 3 + q] = prec[g, q]
                             cand_g[n_c] = g
                         n_c += 1
                     g = nxt[g]
@@ -134,7 +138,7 @@ def _match(
                         ez = z - cand[k, 2]
                         if ex * ex + ey * ey + ez * ez <= radius2:
                             g = cand_g[k]
-                            d = quad6(prec[g], ex, ey, ez)
+                            d = quad6(cand[k, 3:], ex, ey, ez)
                             if _better(d, g, bestd, best):
                                 bestd = d
                                 best = g
@@ -157,35 +161,61 @@ def _match(
 
 
 @nb.njit(cache=True, nogil=True)
-def _group(labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    # Stable counting sort, groups numbered by first appearance: group t (label dest[t]) has members
-    # order[starts[t]:starts[t+1]], in input order. Numbered so, consecutive groups read neighbouring
-    # evidence (pixels), which keeps the fusion pass in cache.
-    group_of = np.full(n_labels, -1, dtype=np.int64)
-    dest = np.empty(labels.shape[0], dtype=np.int64)
-    size = np.zeros(labels.shape[0] + 1, dtype=np.int64)
-    n_used = 0
-    for i in range(labels.shape[0]):
-        lab = labels[i]
-        if lab < 0:
-            continue
-        t = group_of[lab]
-        if t < 0:
-            t = n_used
-            group_of[lab] = t
-            dest[t] = lab
-            n_used += 1
+def _group(
+    ev_mu: np.ndarray, target: np.ndarray, n_prior: int, inv_vox: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    # The row each evidence fuses into: its match, or n_prior + the bin of unmatched evidence it falls in
+    # (bins numbered in order of first appearance, i.e. pixel order: deterministic). Evidence is grouped
+    # by row with a stable counting sort, groups numbered by first appearance too, so consecutive groups
+    # read neighbouring evidence (pixels), which keeps the fusion pass in cache. Group t fuses into row
+    # dest[t], members order[starts[t]:starts[t+1]] in input order. Returns (order, starts, dest, new bins).
+    m = ev_mu.shape[0]
+    n_un = 0
+    for i in range(m):
+        if target[i] < 0:
+            n_un += 1
+    keys = new_table(4 * n_un + 16)
+    bin_group = np.empty(keys.shape[0], dtype=np.int64)
+    row_group = np.full(n_prior, -1, dtype=np.int64)
+    group = np.empty(m, dtype=np.int64)
+    dest = np.empty(m, dtype=np.int64)
+    size = np.zeros(m + 1, dtype=np.int64)
+    n_groups = 0
+    n_new = 0
+    for i in range(m):
+        j = target[i]
+        if j >= 0:
+            t = row_group[j]
+            if t < 0:
+                t = n_groups
+                row_group[j] = t
+                dest[t] = j
+                n_groups += 1
+        else:
+            k = cell_key(
+                int(np.floor(ev_mu[i, 0] * inv_vox)),
+                int(np.floor(ev_mu[i, 1] * inv_vox)),
+                int(np.floor(ev_mu[i, 2] * inv_vox)),
+            )
+            s, new = insert_slot(keys, k)
+            if new:
+                t = n_groups
+                bin_group[s] = t
+                dest[t] = n_prior + n_new
+                n_groups += 1
+                n_new += 1
+            else:
+                t = bin_group[s]
+        group[i] = t
         size[t + 1] += 1
-    starts = np.cumsum(size[: n_used + 1])
-    fill = starts[:n_used].copy()
-    order = np.empty(starts[n_used], dtype=np.int64)
-    for i in range(labels.shape[0]):
-        lab = labels[i]
-        if lab >= 0:
-            t = group_of[lab]
-            order[fill[t]] = i
-            fill[t] += 1
-    return order, starts, dest[:n_used].copy()
+    starts = np.cumsum(size[: n_groups + 1])
+    fill = starts[:n_groups].copy()
+    order = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        t = group[i]
+        order[fill[t]] = i
+        fill[t] += 1
+    return order, starts, dest[:n_groups].copy(), n_new
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
@@ -283,35 +313,6 @@ def _fuse_groups(
         stamp[j] = now
 
 
-@nb.njit(cache=True, nogil=True)
-def _labels(ev_mu: np.ndarray, target: np.ndarray, n_prior: int, inv_vox: float) -> tuple[np.ndarray, int]:
-    # Row each evidence fuses into: its match, or n_prior + the bin of unmatched evidence it falls in, bins
-    # numbered in order of first appearance (pixel order): deterministic. Returns (rows, new bins).
-    m = ev_mu.shape[0]
-    n_un = 0
-    for i in range(m):
-        if target[i] < 0:
-            n_un += 1
-    keys = new_table(4 * n_un + 16)
-    gid = np.full(keys.shape[0], -1, dtype=np.int64)
-    label = target.copy()
-    n_groups = 0
-    for i in range(m):
-        if target[i] >= 0:
-            continue
-        k = cell_key(
-            int(np.floor(ev_mu[i, 0] * inv_vox)),
-            int(np.floor(ev_mu[i, 1] * inv_vox)),
-            int(np.floor(ev_mu[i, 2] * inv_vox)),
-        )
-        s, new = insert_slot(keys, k)
-        if new:
-            gid[s] = n_groups
-            n_groups += 1
-        label[i] = n_prior + gid[s]
-    return label, n_groups
-
-
 def match_evidence(store: GaussianStore, batch: EvidenceBatch, cfg: CoreConfig) -> np.ndarray:
     """(E,) int64 index of the memory Gaussian each evidence fuses into, -1 where none passes the gate."""
     if len(batch) == 0 or store.n == 0:
@@ -341,8 +342,7 @@ def fuse_evidence(
         target = match_evidence(store, batch, cfg)
     s = store
     n0 = s.n
-    rows, n_new = _labels(batch.mu, target, n0, 1.0 / cfg.insert_voxel)
-    order, starts, dest = _group(rows, n0 + n_new)
+    order, starts, dest, n_new = _group(batch.mu, target, n0, 1.0 / cfg.insert_voxel)
     s.reserve(n_new)
     r = s.raw
     # One pass fuses matched groups into their Gaussians and writes each new bin at row n0 + bin.
