@@ -16,6 +16,7 @@ from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.paging import activate, compact_config, put_inactive, store_inactive
+from gem_occ_ros.hierarchy.seg_grid import index_bounds
 from gem_occ_ros.hierarchy.segmentation import Segmentation, SegmentInfo, segment_rooms
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.submap import Submap
@@ -61,9 +62,12 @@ def segment(s: HierarchyState) -> Segmentation | None:
     wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
     voxel = s.free.voxel
     f = max(1, round(s.hcfg.segment_voxel / voxel))
+    bounds = None
     if len(free_ijk):
-        ext = np.concatenate([free_ijk, wall_ijk]) if len(wall_ijk) else free_ijk
-        e_lo, e_hi = column_minmax(ext)
+        e_lo, e_hi = np.full(3, np.iinfo(np.int64).max), np.full(3, np.iinfo(np.int64).min)
+        index_bounds(free_ijk, e_lo, e_hi)
+        index_bounds(wall_ijk, e_lo, e_hi)
+        bounds = (e_lo, e_hi)
         cells = float(np.prod(e_hi - e_lo + 3)) / f**3
         if cells > s.hcfg.max_grid_voxels:
             # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
@@ -71,7 +75,7 @@ def segment(s: HierarchyState) -> Segmentation | None:
     return segment_rooms(
         free_ijk, wall_ijk, voxel=voxel * f, door_width=s.hcfg.door_width,
         min_room_area=s.hcfg.min_room_area, min_opening_voxels=s.hcfg.min_opening_voxels,
-        free_factor=f,
+        free_factor=f, bounds=bounds,
     )  # fmt: skip
 
 

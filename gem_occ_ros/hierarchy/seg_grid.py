@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["bfs", "core_mask", "footprint_columns", "label_components"]
+__all__ = ["bfs", "core_mask", "footprint_columns", "index_bounds", "label_components", "wall_voxels"]
 
 
 def core_mask(open_: np.ndarray, wall: np.ndarray, *, voxel: float, radius: float) -> np.ndarray:
@@ -146,3 +146,37 @@ def bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces: 
                 flat[q] = lab
                 queue[tail] = q
                 tail += 1
+
+
+@nb.njit(cache=True)
+def index_bounds(a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Fold the per-column min / max of int (N, 3) ``a`` into ``lo`` and ``hi`` (in place, one pass)."""
+    for r in range(a.shape[0]):
+        for d in range(3):
+            v = np.int64(a[r, d])
+            if v < lo[d]:
+                lo[d] = v
+            if v > hi[d]:
+                hi[d] = v
+
+
+def wall_voxels(mu: np.ndarray, logodds: np.ndarray, threshold: float, voxel: float) -> np.ndarray:
+    """(W, 3) int64 voxel indices ``floor(mu / voxel)`` of the centres whose log-odds exceed ``threshold``,
+    one row per such centre (the comparison in the log-odds' own precision, as numpy makes it)."""
+    return _wall_kernel(mu, logodds, logodds.dtype.type(threshold), float(voxel))
+
+
+@nb.njit(cache=True)
+def _wall_kernel(mu: np.ndarray, logodds: np.ndarray, threshold: np.floating, voxel: float) -> np.ndarray:
+    n = 0
+    for i in range(logodds.shape[0]):
+        if logodds[i] > threshold:
+            n += 1
+    out = np.empty((n, 3), dtype=np.int64)
+    m = 0
+    for i in range(logodds.shape[0]):
+        if logodds[i] > threshold:
+            for d in range(3):
+                out[m, d] = np.int64(np.floor(np.float64(mu[i, d]) / voxel))
+            m += 1
+    return out

@@ -276,6 +276,7 @@ def segment_rooms(
     min_room_area: float,
     min_opening_voxels: int = 4,
     free_factor: int = 1,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Segmentation | None:
     """Segment free space into rooms (rule in the module docstring); None when there is no free space.
 
@@ -290,16 +291,21 @@ def segment_rooms(
         free_factor: Fine voxels per segmentation voxel and axis. A segmentation voxel is free / wall when
             any of its fine voxels is; two 6-adjacent open voxels are connected only where free space is
             continuous at the fine voxel across their shared face (see ``_passable_faces``).
+        bounds: The (3,) int min and max of ``free_ijk`` and ``wall_ijk`` together, when the caller has
+            them (None: computed here).
     """
     free_ijk = np.asarray(free_ijk, dtype=np.int64).reshape(-1, 3)
     wall_ijk = np.asarray(wall_ijk, dtype=np.int64).reshape(-1, 3)
     if len(free_ijk) == 0:
         return None
     fac = int(free_factor)
-    a_lo, a_hi = column_minmax(free_ijk, dtype=np.int64)
-    if len(wall_ijk):
-        w_lo, w_hi = column_minmax(wall_ijk, dtype=np.int64)
-        a_lo, a_hi = np.minimum(a_lo, w_lo), np.maximum(a_hi, w_hi)
+    if bounds is not None:
+        a_lo, a_hi = np.asarray(bounds[0], np.int64), np.asarray(bounds[1], np.int64)
+    else:
+        a_lo, a_hi = column_minmax(free_ijk, dtype=np.int64)
+        if len(wall_ijk):
+            w_lo, w_hi = column_minmax(wall_ijk, dtype=np.int64)
+            a_lo, a_hi = np.minimum(a_lo, w_lo), np.maximum(a_hi, w_hi)
     # One voxel of margin so the walk and the shifts never wrap.
     origin = a_lo // fac - 1
     shape = tuple(int(v) for v in a_hi // fac - origin + 2)

@@ -32,6 +32,7 @@ from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactGaussians
 from gem_occ_ros.hierarchy.config import HierarchyConfig
 from gem_occ_ros.hierarchy.graph import GraphEdge
+from gem_occ_ros.hierarchy.seg_grid import wall_voxels
 from gem_occ_ros.hierarchy.segmentation import Segmentation
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.hierarchy.summary import LodShelf
@@ -144,12 +145,12 @@ class HierarchyState:
     def wall_ijk(self, mu: np.ndarray, logodds: np.ndarray, *, unique: bool = True) -> np.ndarray:
         """Free-voxel indices (W, 3) of the Gaussians that are wall evidence for the segmentation (with
         ``unique`` False, one row per such Gaussian, int64)."""
+        if not unique:
+            return wall_voxels(mu, logodds, self.hcfg.wall_min_logodds, self.free.voxel)
         sel = logodds > self.hcfg.wall_min_logodds
         if not sel.any():
             return np.zeros((0, 3), np.int32)
         ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
-        if not unique:
-            return ijk
         # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
         return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
 
