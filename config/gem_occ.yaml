@@ -16,7 +16,9 @@ gem_occ:
       noise_b: 0.002
       use_predicted_sigma: true
       min_sigma: 0.015
-      min_sigma_par: 0.015
+      min_sigma_par: 0.010
+      thin_axis: normal
+      normal_px: 3
       max_sigma: 0.033
       tau_m: 9.0
       match_radius: 0.03
@@ -74,6 +76,7 @@ gem_occ:
       max_grid_voxels: 40000000    # cap of the segmentation grid
       level_tolerance: 1.0         # m: floors closer than this share a floor level
       deactivate_after: 6          # observations without evidence before a submap leaves the cache
+      deactivate_after_max: 48     # paging hysteresis: back within this many observations, it lingers 2x (up to this)
       deactivate_per_frame: 1      # at most this many submaps leave the cache per observation (0 = all)
       activate_fraction: 0.05      # share of a frame's points that pages an inactive submap in
       fuse_glimpses: false         # fuse a glimpse of an inactive submap into it, in place (else free space only)

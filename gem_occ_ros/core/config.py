@@ -41,8 +41,26 @@ class CoreConfig(ConfigSection):
     noise_b: float = param(0.002, "Coefficient b of the depth noise model (1 or 1/m)", min=0.0, max=1.0)
     use_predicted_sigma: bool = param(True, "Use LocalEvidence.depth_sigma as sigma_par when the predictor gives one")
     min_sigma: float = param(
-        0.015, "Lower bound (m) of every evidence sigma: support comparable to the query resolution", min=0.001, max=0.5
+        0.015,
+        "Lower bound (m) of sigma_perp, the evidence axes across the viewing ray: a surface seen once stays covered "
+        "between neighbouring Gaussians",
+        min=0.001,
+        max=0.5,
     )
+    min_sigma_par: float = param(
+        0.010,
+        "Lower bound (m) of sigma_par, the evidence axis along the viewing ray: the thickness of the occupied band "
+        "in front of a surface",
+        min=0.001,
+        max=0.5,
+    )
+    thin_axis: str = param(
+        "normal",
+        "Axis of the evidence's sigma_par: along the viewing ray (paper Eq. 3) or along the surface normal estimated "
+        "from the depth image (where sigma_par < sigma_perp and a normal is found; the ray elsewhere)",
+        choices=("ray", "normal"),
+    )
+    normal_px: int = param(3, "Pixel offset of the neighbours the surface normal is estimated from", min=1, max=32)
     max_sigma: float = param(
         0.033, "Upper bound (m) of a Gaussian's rms axis; fused covariances are scaled back to it", min=0.002, max=1.0
     )
@@ -63,13 +81,14 @@ class CoreConfig(ConfigSection):
     # --- free space (B.2, visibility)
     free_margin: float = param(
         3.0,
-        "A Gaussian is in front of the hit when its depth < D - free_margin*(sigma_ray + sigma_meas)",
+        "A Gaussian's overlap with the free segment ends at D - free_margin*max(sigma_meas, sigma_ray), sigma_ray "
+        "its own std-dev along the viewing ray: a Gaussian at the hit gets no free evidence whatever its shape",
         min=0.0,
     )
     free_carve_margin: float = param(
         2.0,
         "A free-cache sub-cell is free when its centre's depth < D - free_carve_margin*sigma, sigma the "
-        "measurement's own depth noise (predicted or the noise model; not raised to min_sigma)",
+        "measurement's own depth noise (predicted or the noise model; not raised to min_sigma_par)",
         min=0.0,
     )
     free_min_beta: float = param(0.05, "Overlap beta below this gives no free-space update", min=0.0, max=1.0)
@@ -124,8 +143,9 @@ class CoreConfig(ConfigSection):
             raise ConfigError(f"{prefix}logodds_min: {self.logodds_min} must be below logodds_max {self.logodds_max}")
         if self.min_range >= self.max_range:
             raise ConfigError(f"{prefix}min_range: {self.min_range} must be below max_range {self.max_range}")
-        if self.min_sigma > self.max_sigma:
-            raise ConfigError(f"{prefix}min_sigma: {self.min_sigma} must not exceed max_sigma {self.max_sigma}")
+        for key in ("min_sigma", "min_sigma_par"):
+            if getattr(self, key) > self.max_sigma:
+                raise ConfigError(f"{prefix}{key}: {getattr(self, key)} must not exceed max_sigma {self.max_sigma}")
         # The hash lookups visit the 27 cells around a point: every contributing Gaussian must be within one cell.
         if self.query_cutoff * self.max_sigma > self.hash_cell + 1e-9:
             raise ConfigError(

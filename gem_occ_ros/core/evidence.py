@@ -3,8 +3,12 @@
 For each valid pixel u (at ``pixel_stride``): mu = T Pi^-1(u, D(u), K) in the world frame, and a covariance
 aligned with the viewing ray r, Sigma = R diag(s_perp^2, s_perp^2, s_par^2) R^T, written without R as
 Sigma = s_perp^2 I + (s_par^2 - s_perp^2) r r^T. s_perp is the pixel footprint at that depth
-(depth * stride / f, scaled), s_par comes from the depth-noise model or the predictor's depth sigma; both
-are bounded below by ``min_sigma`` so that a Gaussian's support is comparable to the query resolution.
+(depth * stride / f, scaled), s_par comes from the depth-noise model or the predictor's depth sigma. s_perp
+is bounded below by ``min_sigma``, so that neighbouring Gaussians of a surface seen once overlap across it;
+s_par by ``min_sigma_par``, which sets the thickness of the occupied band. With ``thin_axis: normal`` the
+thin axis lies along the surface normal estimated from the depth image (neighbours ``normal_px`` away, the
+one of each pair with the smaller depth step, none across a depth edge) wherever s_par < s_perp and a
+normal is found; elsewhere, and with ``thin_axis: ray``, along the viewing ray r.
 Depth that is non-finite, zero, below ``min_range`` or beyond ``max_range`` is invalid. A pixel whose class
 row is all zero (no semantic image, label 0 or 255) gives evidence with an all-zero class row: geometry
 without a label, which fusion keeps apart from the class distribution (see ``fusion``).
@@ -91,7 +95,7 @@ def depth_noise_sigma(depth: np.ndarray, cfg: CoreConfig) -> np.ndarray:
 @nb.njit(cache=True, parallel=True, nogil=True)
 def _clean(
     depth: np.ndarray, valid: np.ndarray, conf: np.ndarray, pred_sig: np.ndarray, use_pred: bool, min_r: float,
-    max_r: float, model: int, a: float, b: float, min_sigma: float, max_sigma: float,
+    max_r: float, model: int, a: float, b: float, min_sigma_par: float, max_sigma: float,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     h, w = depth.shape
     d0 = np.zeros((h, w), dtype=np.float32)
@@ -110,8 +114,8 @@ def _clean(
                 s = a + b * d
             else:
                 s = a + b * d * d
-            if not s >= min_sigma:  # also catches NaN from invalid depth
-                s = min_sigma
+            if not s >= min_sigma_par:  # also catches NaN from invalid depth
+                s = min_sigma_par
             sig[v, u] = s
             if ok:
                 d0[v, u] = d
@@ -120,19 +124,19 @@ def _clean(
 
 def clean_depth(ev: LocalEvidence, cfg: CoreConfig) -> tuple[np.ndarray, np.ndarray]:
     """(depth, sigma_par) float32 images: depth 0 where invalid (non-finite, out of range, not valid, eta <= 0);
-    sigma_par from the predictor when given and enabled, else the noise model; always >= min_sigma."""
+    sigma_par from the predictor when given and enabled, else the noise model; always >= min_sigma_par."""
     use_pred = ev.depth_sigma is not None and cfg.use_predicted_sigma
     pred = np.asarray(ev.depth_sigma, dtype=np.float32) if use_pred else np.zeros((1, 1), np.float32)
     return _clean(
         np.asarray(ev.depth, dtype=np.float32), np.asarray(ev.valid, dtype=np.bool_),
         np.asarray(ev.confidence, dtype=np.float32), pred, use_pred, cfg.min_range, cfg.max_range,
-        _MODELS[cfg.noise_model], cfg.noise_a, cfg.noise_b, cfg.min_sigma, cfg.max_sigma,
+        _MODELS[cfg.noise_model], cfg.noise_a, cfg.noise_b, cfg.min_sigma_par, cfg.max_sigma,
     )  # fmt: skip
 
 
 def measurement_noise(ev: LocalEvidence, cfg: CoreConfig, depth: np.ndarray) -> np.ndarray:
     """(H, W) float32 depth noise of the measurement itself: predicted when given and enabled (``max_sigma``
-    where not finite), else the noise model at ``depth``. Not raised to ``min_sigma``, which bounds the
+    where not finite), else the noise model at ``depth``. Not raised to ``min_sigma_par``, which bounds the
     support of Gaussians, not the noise."""
     if ev.depth_sigma is not None and cfg.use_predicted_sigma:
         s = np.asarray(ev.depth_sigma, dtype=np.float32)
@@ -146,7 +150,8 @@ def valid_depth_mask(ev: LocalEvidence, cfg: CoreConfig) -> np.ndarray:
 
 
 def measurement_sigma(ev: LocalEvidence, cfg: CoreConfig) -> np.ndarray:
-    """(H, W) float32 sigma_par per pixel: predicted when given and enabled, else the noise model; >= min_sigma."""
+    """(H, W) float32 sigma_par per pixel: predicted when given and enabled, else the noise model;
+    >= min_sigma_par."""
     return clean_depth(ev, cfg)[1]
 
 
@@ -169,10 +174,40 @@ def check_evidence(ev: LocalEvidence) -> tuple[int, int]:
     return h, w
 
 
+_MAX_SLOPE = 4.0
+"""A neighbour is on the same surface when its depth step is below this times the lateral step (incidence
+below about 76 degrees) plus 3 sigma_par of noise; steeper steps are depth edges or grazing views."""
+
+
+@nb.njit(cache=True, nogil=True)
+def _side(
+    depth: np.ndarray, v: int, u: int, dv: int, du: int, d: float, fx: float, fy: float, cx: float, cy: float,
+    tol: float,
+) -> tuple[float, float, float]:  # fmt: skip
+    # Camera-frame step from pixel (v, u)'s point to the neighbour at -(dv, du) or +(dv, du) with the smaller
+    # depth step: a one-sided difference does not straddle a depth edge. Zero when neither is within tol.
+    h, w = depth.shape
+    best = tol
+    bx, by, bz = 0.0, 0.0, 0.0
+    for sgn in (-1, 1):
+        vv = v + sgn * dv
+        uu = u + sgn * du
+        if vv < 0 or uu < 0 or vv >= h or uu >= w:
+            continue
+        dn = np.float64(depth[vv, uu])
+        if not dn > 0 or abs(dn - d) >= best:
+            continue
+        best = abs(dn - d)
+        bx = (uu - cx) / fx * dn - (u - cx) / fx * d
+        by = (vv - cy) / fy * dn - (v - cy) / fy * d
+        bz = dn - d
+    return bx, by, bz
+
+
 @nb.njit(cache=True, parallel=True, nogil=True)
 def _lift(
     depth: np.ndarray, sig: np.ndarray, conf: np.ndarray, sem: np.ndarray, K: np.ndarray, T: np.ndarray, stride: int,
-    fp_scale: float, min_sigma: float, max_sigma: float,
+    fp_scale: float, min_sigma: float, min_sigma_par: float, max_sigma: float, normal_px: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     h, w = depth.shape
     rows = (h + stride - 1) // stride
@@ -216,7 +251,20 @@ def _lift(
             mu[i, 2] = T[2, 0] * pc0 + T[2, 1] * pc1 + T[2, 2] * pc2 + T[2, 3]
             # Range along the ray sets the footprint of one (strided) pixel.
             sp = min(max(fp_scale * d * nr * stride / f, min_sigma), max_sigma)
-            sl = min(max(np.float64(sig[v, u]), min_sigma), max_sigma)
+            sl = min(max(np.float64(sig[v, u]), min_sigma_par), max_sigma)
+            if normal_px > 0 and sl < sp:
+                tol = _MAX_SLOPE * d * normal_px / f + 3.0 * sl
+                ax, ay, az = _side(depth, v, u, 0, normal_px, d, fx, fy, cx, cy, tol)
+                bx, by, bz = _side(depth, v, u, normal_px, 0, d, fx, fy, cx, cy, tol)
+                n0 = ay * bz - az * by
+                n1 = az * bx - ax * bz
+                n2 = ax * by - ay * bx
+                nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                if nn > 0.0:
+                    # The thin axis along the normal, in the world.
+                    r0 = (T[0, 0] * n0 + T[0, 1] * n1 + T[0, 2] * n2) / nn
+                    r1 = (T[1, 0] * n0 + T[1, 1] * n1 + T[1, 2] * n2) / nn
+                    r2 = (T[2, 0] * n0 + T[2, 1] * n1 + T[2, 2] * n2) / nn
             a = sp * sp
             b = sl * sl - a
             cov[i, 0] = a + b * r0 * r0
@@ -245,6 +293,7 @@ def build_evidence(
     mu, cov, prob, eta = _lift(
         depth, sig, np.asarray(ev.confidence, dtype=np.float32), np.asarray(ev.sem_prob, dtype=np.float32),
         np.asarray(ev.K, dtype=np.float64), np.asarray(ev.T_world_cam, dtype=np.float64),
-        int(cfg.pixel_stride), cfg.footprint_scale, cfg.min_sigma, cfg.max_sigma,
+        int(cfg.pixel_stride), cfg.footprint_scale, cfg.min_sigma, cfg.min_sigma_par, cfg.max_sigma,
+        int(cfg.normal_px) if cfg.thin_axis == "normal" else 0,
     )  # fmt: skip
     return EvidenceBatch(mu, cov, prob, eta)

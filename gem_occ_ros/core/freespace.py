@@ -5,14 +5,15 @@ ray through the Gaussians: every memory Gaussian j in front of the camera is pro
 image; over the pixels its footprint covers (up to ``free_window`` px) the smallest valid measured depth D
 is taken, so that a Gaussian near a depth edge counts as hit when any of its pixels sees it. With s_j the
 Gaussian's std-dev along the viewing ray and s_m the measurement's sigma_par, the overlap of its support
-with the visible free segment [0, D - k s_m] is beta = Phi((D - k s_m - z_j) / s_j) (k = ``free_margin``).
+with the visible free segment [0, D - k max(s_m, s_j)] is beta = Phi((D - k max(s_m, s_j) - z_j) / s_j)
+(k = ``free_margin``), so a Gaussian centred at the hit gets beta <= Phi(-k) however wide it is along the ray.
 Gaussians behind the hit get beta ~ 0 and are untouched; updates with beta < ``free_min_beta`` are dropped.
 Then l_j -= beta Delta l_free (clamped) and the Gaussian's free-contradiction count goes up.
 
 The cache is a hash of coarse voxels (``free_voxel``), each with a view count and a 4x4x4 bit mask of free
 sub-cells; it is never a dense tensor. Each image marks the sub-cells it proves free by projection
 (``core.free_carve``): a sub-cell is free when all of it lies in front of D - k s_m over every pixel it
-covers (k = ``free_carve_margin``, s_m the measurement's own noise, not raised to ``min_sigma``), so a
+covers (k = ``free_carve_margin``, s_m the measurement's own noise, not raised to ``min_sigma_par``), so a
 marked sub-cell lies before the hit, and every such sub-cell of the frustum is marked whatever its distance.
 A query point is FREE only where its sub-cell is marked and its voxel was marked by at least
 ``free_min_count`` views; everything never seen through, in particular space behind a first hit, stays
@@ -85,7 +86,10 @@ def _beta_kernel(
             continue
         # z-depth of the Gaussian vs the measured z-depth; s_ray converted from range to z units.
         zr = x / rn
-        arg = (dmin - k_margin * smin - x) / (s_ray * zr)
+        s_z = s_ray * zr
+        # The segment ends k sigma before the hit, sigma the wider of the measurement's and the Gaussian's own
+        # spread along the ray: a Gaussian centred at the hit keeps beta <= Phi(-k) whatever its shape.
+        arg = (dmin - k_margin * max(smin, s_z) - x) / s_z
         b = 0.5 * math.erfc(-arg * _SQRT1_2)
         if b > beta[j]:
             beta[j] = b
@@ -196,7 +200,7 @@ class FreeSpaceCache:
     ) -> int:
         """Mark the sub-cells ``ev`` proves free (``core.free_carve``); returns how many voxels it marked."""
         depth = cleaned[0] if cleaned is not None else clean_depth(ev, cfg)[0]
-        # The measurement's own noise: min_sigma bounds the Gaussians' support, and a margin raised to it
+        # The measurement's own noise: min_sigma_par bounds the Gaussians' support, and a margin raised to it
         # would leave the cells next to every surface UNKNOWN on precise depth.
         pyramid = free_limit_pyramid(depth, measurement_noise(ev, cfg, depth), float(cfg.free_carve_margin))
         marked = 0

@@ -190,6 +190,7 @@ def _voxel_evidence(cfg: MapperConfig) -> None:
     # Evidence as isotropic voxel-sized blobs binned per 5 cm voxel: no footprint or depth-noise shape.
     half = 0.025
     cfg.mapper.min_sigma = half
+    cfg.mapper.min_sigma_par = half
     cfg.mapper.max_sigma = half
     cfg.mapper.insert_voxel = 2 * half
 

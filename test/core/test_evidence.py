@@ -76,3 +76,49 @@ def test_bad_shapes_raise_input_error():
     ev.confidence = np.ones((2, 2), np.float32)
     with pytest.raises(InputError, match="confidence"):
         build_evidence(ev, CoreConfig())
+
+
+def _tilted_plane(h=21, w=21, slope=0.8):
+    # Camera-frame plane z = 2 + slope * x, rendered through the test intrinsics (centre pixel at u=10, v=10).
+    K = np.array([[100.0, 0, 10.0], [0, 100.0, 10.0], [0, 0, 1]])
+    u = np.meshgrid(np.arange(w), np.arange(h))[0]
+    xc = (u - K[0, 2]) / K[0, 0]
+    depth = 2.0 / (1.0 - slope * xc)
+    ev = LocalEvidence(
+        depth=depth.astype(np.float32), sem_prob=np.zeros((h, w, NUM_CLASSES), np.float32),
+        confidence=np.ones((h, w), np.float32), valid=np.ones((h, w), bool), K=K, T_world_cam=np.eye(4),
+    )  # fmt: skip
+    normal = np.array([slope, 0.0, -1.0]) / np.hypot(slope, 1.0)
+    return ev, normal
+
+
+def _thin_cfg(axis: str) -> CoreConfig:
+    # Depth noise below both floors: sigma_par = 0.008 m, sigma_perp = 0.02 m.
+    return CoreConfig(thin_axis=axis, min_sigma=0.02, min_sigma_par=0.008, noise_model="constant", noise_a=0.001)
+
+
+def _thin_axis(cov6):
+    vals, vecs = np.linalg.eigh(sym6_to_mat(cov6))
+    return vals[0], vecs[:, 0]
+
+
+def test_thin_axis_along_the_surface_normal_or_the_ray():
+    ev, normal = _tilted_plane()
+    centre = 10 * 21 + 10
+    var, axis = _thin_axis(build_evidence(ev, _thin_cfg("normal")).cov[centre])
+    # The plane seen at 39 degrees incidence: the thin axis follows its normal, not the ray (0, 0, 1).
+    assert abs(axis @ normal) > np.cos(np.radians(1.0))
+    assert var == pytest.approx(0.008**2, rel=1e-3)
+    var, axis = _thin_axis(build_evidence(ev, _thin_cfg("ray")).cov[centre])
+    assert abs(axis[2]) > np.cos(np.radians(0.1)) and var == pytest.approx(0.008**2, rel=1e-3)
+
+
+def test_thin_axis_falls_back_to_the_ray_at_a_depth_edge():
+    ev, _ = _tilted_plane()
+    d = np.asarray(ev.depth).copy()
+    # A pixel on its own in front of the plane: no neighbour on its surface, so no normal.
+    d[10, 10] = 1.0
+    ev.depth = d
+    b = build_evidence(ev, _thin_cfg("normal"))
+    var, axis = _thin_axis(b.cov[10 * 21 + 10])
+    assert abs(axis[2]) > np.cos(np.radians(0.1)) and var == pytest.approx(0.008**2, rel=1e-3)

@@ -57,6 +57,21 @@ def test_beta_one_in_front_zero_behind():
     assert s.free_count.tolist() == [1, 0, 0]
 
 
+def test_gaussian_long_along_the_ray_at_the_hit_gets_no_free_update():
+    cfg = CoreConfig()
+    s = GaussianStore(cfg.hash_cell)
+    # At the wall, 3.3 cm along the viewing ray (wider than the measurement's sigma_par of 1 cm) and thin
+    # across it; the same shape 0.5 m in front of the wall.
+    long = np.array([0.005**2, 0.0, 0.0, 0.005**2, 0.0, 0.033**2])
+    s.append(mu=np.array([[0, 0, 2.0], [0, 0, 1.5]]), cov=np.stack([long, long]), logodds=[1, 1])
+    ev = LocalEvidence(
+        depth=np.full((H, W), 2.0, np.float32), sem_prob=np.full((H, W, 11), 1 / 11, np.float32),
+        confidence=np.ones((H, W), np.float32), valid=np.ones((H, W), bool), K=intrinsics(W, H), T_world_cam=np.eye(4),
+    )  # fmt: skip
+    beta = free_space_beta(s, ev, cfg)
+    assert beta[0] < cfg.free_min_beta < 0.99 < beta[1]
+
+
 def test_free_logodds_clamped_at_min():
     cfg = CoreConfig(logodds_min=-2.0)
     s = GaussianStore(cfg.hash_cell)
