@@ -5,14 +5,20 @@ and evidence Gaussians per sub-camera) -> :func:`apply_free_space` (negative evi
 then rays into the free cache) -> :func:`fuse_observation` (match, fuse, insert). Each step adds its time to
 ``IntegrateStats.ms``. The caller decides which store and free cache the steps act on (the whole map, or the
 hierarchy's local cache) and what runs around them (maintenance, submap bookkeeping).
+:func:`free_space_and_fuse` is the last two steps with the free cache carved in a second thread meanwhile:
+the carve touches only the free cache and beta, match and fuse only the store, so the result is the same.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
@@ -22,7 +28,14 @@ from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.types import LocalEvidence
 
-__all__ = ["IntegrateStats", "LiftedObservation", "apply_free_space", "fuse_observation", "lift_observation"]
+__all__ = [
+    "IntegrateStats",
+    "LiftedObservation",
+    "apply_free_space",
+    "free_space_and_fuse",
+    "fuse_observation",
+    "lift_observation",
+]
 
 
 @dataclass
@@ -73,14 +86,55 @@ def apply_free_space(
 ) -> None:
     """Free-space evidence of the observation: beta (max over sub-cameras) on ``store``, rays into ``free``."""
     t = time.perf_counter()
+    _free_beta(store, obs, cfg, st)
+    st.free_rays += _carve(free, obs, cfg)
+    st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
+
+
+def free_space_and_fuse(
+    store: GaussianStore, free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig, st: IntegrateStats
+) -> None:
+    """:func:`apply_free_space` then :func:`fuse_observation`, the free cache carved in a second thread.
+
+    ``ms["free_space"]`` is the beta update plus the wait for the carve after fusion (the part of the carve
+    fusion did not hide), so the stages still add up to the wall time.
+    """
+    threads = nb.get_num_threads()
+    carve = _carver(os.getpid()).submit(_carve_with_threads, free, obs, cfg, threads)
+    try:
+        t = time.perf_counter()
+        _free_beta(store, obs, cfg, st)
+        st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
+        fuse_observation(store, obs, cfg, st)
+    finally:
+        t = time.perf_counter()
+        wait([carve])
+        st.ms["free_space"] += _lap(t)
+    st.free_rays += carve.result()
+
+
+def _free_beta(store: GaussianStore, obs: LiftedObservation, cfg: CoreConfig, st: IntegrateStats) -> None:
     if store.n and cfg.dl_free > 0:
         beta = np.zeros(store.n, dtype=np.float64)
         for ev, c in zip(obs.evidences, obs.cleaned):
             free_space_beta(store, ev, cfg, beta=beta, cleaned=c)
         st.free_updated += apply_free_beta(store, beta, cfg)
-    for ev, c in zip(obs.evidences, obs.cleaned):
-        st.free_rays += free.integrate(ev, cfg, cleaned=c)
-    st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
+
+
+def _carve(free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig) -> int:
+    return sum(free.integrate(ev, cfg, cleaned=c) for ev, c in zip(obs.evidences, obs.cleaned))
+
+
+def _carve_with_threads(free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig, threads: int) -> int:
+    # numba keeps the kernel thread count per calling thread: the carve uses the caller's.
+    nb.set_num_threads(threads)
+    return _carve(free, obs, cfg)
+
+
+@functools.cache
+def _carver(pid: int) -> ThreadPoolExecutor:
+    # One worker per process (keyed by pid: a forked child does not inherit the parent's thread).
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="gem-occ-carve")
 
 
 def fuse_observation(store: GaussianStore, obs: LiftedObservation, cfg: CoreConfig, st: IntegrateStats) -> None:
