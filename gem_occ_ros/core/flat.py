@@ -2,8 +2,8 @@
 
 Per observation (a single frame or a pano-centric group fused as one observation): evidence Gaussians ->
 free-space evidence on the memory as it was (projective beta, max over the group's sub-cameras) -> match +
-fuse + insert, while the free cache is carved in a second thread -> merge / prune every ``maintenance_period``
-observations, ``maintenance_budget`` Gaussians at a time.
+fuse + insert, while a second thread carves the free cache from the cleaned depth -> merge / prune every
+``maintenance_period`` observations, ``maintenance_budget`` Gaussians at a time.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.freespace import FreeSpaceCache
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.query import query_box, query_points
-from gem_occ_ros.core.steps import IntegrateStats, free_space_and_fuse, lift_observation
+from gem_occ_ros.core.steps import IntegrateStats, integrate_observation
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.types import LocalEvidence, QueryResult
 
@@ -61,8 +61,7 @@ class FlatMemory:
         """Fuse one observation (all sub-cameras of a group together)."""
         cfg = self.cfg
         st = IntegrateStats()
-        obs = lift_observation(list(evidences), cfg, st)
-        free_space_and_fuse(self.store, self.free, obs, cfg, st)
+        integrate_observation(self.store, self.free, list(evidences), cfg, st)
 
         self._frames += 1
         t = time.perf_counter()

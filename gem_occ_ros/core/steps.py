@@ -5,8 +5,9 @@ and evidence Gaussians per sub-camera) -> :func:`apply_free_space` (negative evi
 then rays into the free cache) -> :func:`fuse_observation` (match, fuse, insert). Each step adds its time to
 ``IntegrateStats.ms``. The caller decides which store and free cache the steps act on (the whole map, or the
 hierarchy's local cache) and what runs around them (maintenance, submap bookkeeping).
-:func:`free_space_and_fuse` is the last two steps with the free cache carved in a second thread meanwhile:
-the carve touches only the free cache and beta, match and fuse only the store, so the result is the same.
+:func:`integrate_observation` is the three steps with the free cache carved in a second thread meanwhile:
+the carve touches only the free cache and evidence, beta, match and fuse only the observation and the store,
+so the result is the same.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ __all__ = [
     "IntegrateStats",
     "LiftedObservation",
     "apply_free_space",
-    "free_space_and_fuse",
     "fuse_observation",
+    "integrate_observation",
     "lift_observation",
 ]
 
@@ -87,21 +88,26 @@ def apply_free_space(
     """Free-space evidence of the observation: beta (max over sub-cameras) on ``store``, rays into ``free``."""
     t = time.perf_counter()
     _free_beta(store, obs, cfg, st)
-    st.free_rays += _carve(free, obs, cfg)
+    st.free_rays += _carve(free, obs.evidences, obs.cleaned, cfg)
     st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
 
 
-def free_space_and_fuse(
-    store: GaussianStore, free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig, st: IntegrateStats
-) -> None:
-    """:func:`apply_free_space` then :func:`fuse_observation`, the free cache carved in a second thread.
+def integrate_observation(
+    store: GaussianStore, free: FreeSpaceCache, evidences: list[LocalEvidence], cfg: CoreConfig, st: IntegrateStats
+) -> LiftedObservation:
+    """:func:`lift_observation`, :func:`apply_free_space` and :func:`fuse_observation` in one, the free cache
+    carved in a second thread from the moment the depth is cleaned.
 
     ``ms["free_space"]`` is the beta update plus the wait for the carve after fusion (the part of the carve
-    fusion did not hide), so the stages still add up to the wall time.
+    the other steps did not hide), so the stages still add up to the wall time.
     """
-    threads = nb.get_num_threads()
-    carve = _carver(os.getpid()).submit(_carve_with_threads, free, obs, cfg, threads)
+    t = time.perf_counter()
+    cleaned = [clean_depth(ev, cfg) for ev in evidences]
+    carve = _carver(os.getpid()).submit(_carve_with_threads, free, evidences, cleaned, cfg, nb.get_num_threads())
     try:
+        batches = [build_evidence(ev, cfg, cleaned=c) for ev, c in zip(evidences, cleaned)]
+        obs = LiftedObservation(evidences, cleaned, batches, EvidenceBatch.concatenate(batches))
+        st.ms["evidence"] = st.ms.get("evidence", 0.0) + _lap(t)
         t = time.perf_counter()
         _free_beta(store, obs, cfg, st)
         st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
@@ -109,8 +115,9 @@ def free_space_and_fuse(
     finally:
         t = time.perf_counter()
         wait([carve])
-        st.ms["free_space"] += _lap(t)
+        st.ms["free_space"] = st.ms.get("free_space", 0.0) + _lap(t)
     st.free_rays += carve.result()
+    return obs
 
 
 def _free_beta(store: GaussianStore, obs: LiftedObservation, cfg: CoreConfig, st: IntegrateStats) -> None:
@@ -121,14 +128,22 @@ def _free_beta(store: GaussianStore, obs: LiftedObservation, cfg: CoreConfig, st
         st.free_updated += apply_free_beta(store, beta, cfg)
 
 
-def _carve(free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig) -> int:
-    return sum(free.integrate(ev, cfg, cleaned=c) for ev, c in zip(obs.evidences, obs.cleaned))
+def _carve(
+    free: FreeSpaceCache, evidences: list[LocalEvidence], cleaned: list[tuple[np.ndarray, np.ndarray]], cfg: CoreConfig
+) -> int:
+    return sum(free.integrate(ev, cfg, cleaned=c) for ev, c in zip(evidences, cleaned))
 
 
-def _carve_with_threads(free: FreeSpaceCache, obs: LiftedObservation, cfg: CoreConfig, threads: int) -> int:
+def _carve_with_threads(
+    free: FreeSpaceCache,
+    evidences: list[LocalEvidence],
+    cleaned: list[tuple[np.ndarray, np.ndarray]],
+    cfg: CoreConfig,
+    threads: int,
+) -> int:
     # numba keeps the kernel thread count per calling thread: the carve uses the caller's.
     nb.set_num_threads(threads)
-    return _carve(free, obs, cfg)
+    return _carve(free, evidences, cleaned, cfg)
 
 
 @functools.cache
