@@ -23,6 +23,7 @@ from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.hierarchy.topology import update_edges, update_levels
 
 __all__ = [
+    "OwnerChanges",
     "apply_segmentation",
     "explored_more",
     "file_into",
@@ -30,6 +31,7 @@ __all__ = [
     "merge_submap",
     "move_out",
     "new_submap",
+    "owner_changes",
     "reassign",
     "resegment",
     "segment",

@@ -98,3 +98,21 @@ def test_unseen_thin_wall_between_coarse_voxels_is_no_opening():
     # A fine voxel listed twice (the cache and a submap both hold it) changes nothing.
     again = segment_rooms(np.concatenate([free, free[free[:, 0] == 83]]), wall, free_factor=2, **opts)
     assert rooms_paired(again) == {"AB"}
+
+
+def test_room_cores_are_the_open_voxels_farther_than_half_a_door_from_walls_of_their_slice():
+    from scipy import ndimage
+
+    from gem_occ_ros.hierarchy.seg_grid import core_mask
+
+    rng = np.random.default_rng(4)
+    wall = rng.random((40, 30, 5)) < 0.02
+    wall[:, :, 3] = False  # a slice without walls: every open voxel of it is core
+    open_ = ~wall & (rng.random(wall.shape) < 0.9)
+    for voxel, door in ((0.2, 1.1), (0.1, 0.9), (0.3, 2.0)):
+        dist = np.full(wall.shape, np.inf)
+        for k in range(wall.shape[2]):
+            if wall[:, :, k].any():
+                dist[:, :, k] = ndimage.distance_transform_edt(~wall[:, :, k])
+        expected = open_ & (dist * voxel > 0.5 * door)
+        assert np.array_equal(core_mask(open_, wall, voxel=voxel, radius=0.5 * door), expected)
