@@ -175,3 +175,45 @@ def test_rigid_transform_changes_only_the_frame(evs, seed):
     np.testing.assert_allclose(sym6_to_mat(b.cov[0]), R @ sym6_to_mat(a.cov[0]) @ R.T, atol=1e-8)
     np.testing.assert_allclose(b.prob, a.prob, rtol=1e-5)
     np.testing.assert_allclose(b.logodds, a.logodds, rtol=1e-6)
+
+
+def _brute_force_match(s: GaussianStore, ev_mu: np.ndarray, cfg: CoreConfig) -> np.ndarray:
+    # Every Gaussian within match_radius, smallest d_M below tau_m, ties to the lower index.
+    out = np.full(len(ev_mu), -1, dtype=np.int64)
+    mu, prec = s.mu.astype(np.float64), s.prec
+    for i, x in enumerate(ev_mu):
+        d = x - mu
+        near = np.flatnonzero((d * d).sum(axis=1) <= cfg.match_radius**2)
+        best, bestd = -1, cfg.tau_m
+        for g in near:
+            p = prec[g]
+            e = d[g]
+            dm = (
+                p[0] * e[0] ** 2
+                + p[3] * e[1] ** 2
+                + p[5] * e[2] ** 2
+                + 2 * (p[1] * e[0] * e[1] + p[2] * e[0] * e[2] + p[4] * e[1] * e[2])
+            )
+            if dm < bestd or (dm == bestd and g < best):
+                best, bestd = int(g), dm
+        out[i] = best
+    return out
+
+
+@pytest.mark.parametrize("crowd", [40, 2000])
+def test_match_equals_a_search_over_all_gaussians(crowd):
+    """Evidence in pixel-like order (short steps, then jumps) over a surface, a crowded spot and empty
+    space matches what an exhaustive search finds; the crowded spot holds more candidates than a run's
+    buffer, so both paths of the matcher are covered."""
+    cfg = CoreConfig()
+    rng = np.random.default_rng(3)
+    surface = np.c_[rng.uniform(0, 1, (3000, 2)), rng.normal(0, 0.004, 3000)]
+    spot = rng.normal([0.5, 0.5, 0.0], 0.01, (crowd, 3))
+    s = GaussianStore(cfg.hash_cell)
+    s.append(mu=np.vstack([surface, spot]), cov=np.stack([iso(s_) for s_ in rng.uniform(0.004, 0.02, 3000 + crowd)]))
+    rows = [np.c_[np.linspace(0, 1, 400), np.full(400, y), rng.normal(0, 0.01, 400)] for y in np.linspace(0, 1, 12)]
+    ev = np.vstack([*rows, rng.normal([0.5, 0.5, 0.0], 0.01, (300, 3)), rng.uniform(2, 3, (50, 3))])
+    b = batch(ev, [iso(0.01)] * len(ev), [one_hot(3)] * len(ev), [1.0] * len(ev))
+    got = match_evidence(s, b, cfg)
+    np.testing.assert_array_equal(got, _brute_force_match(s, ev, cfg))
+    assert (got >= 0).sum() > len(ev) // 2
