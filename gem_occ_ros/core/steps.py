@@ -23,7 +23,7 @@ import numba as nb
 import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
-from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, clean_depth
+from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, check_evidence, clean_depth
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.store import GaussianStore
@@ -102,6 +102,9 @@ def integrate_observation(
     the other steps did not hide), so the stages still add up to the wall time.
     """
     t = time.perf_counter()
+    # Reject malformed evidence before the free cache is touched, as the sequential steps do.
+    for ev in evidences:
+        check_evidence(ev)
     cleaned = [clean_depth(ev, cfg) for ev in evidences]
     carve = _carver(os.getpid()).submit(_carve_with_threads, free, evidences, cleaned, cfg, nb.get_num_threads())
     try:
