@@ -35,7 +35,7 @@ def test_bench_node_short_run(tmp_path, capsys):
     # The tail is broken down too: the slowest recent query by its parts, and the handler's p95.
     slowest = r["query_parts_ms_slowest_integrating"]
     assert set(slowest) == {"convert", "wait", "map", "fill"}, r
-    assert 0 < sum(slowest.values()) and r["handler_ms_p95_integrating"] > 0, r
+    assert sum(slowest.values()) > 0 and r["handler_ms_p95_integrating"] > 0, r
     assert {"convert", "queued", "worker_off_cpu"} <= set(r["frame_ms"]), r
     assert r["reads_from_view"] + r["reads_from_map"] > 0, r
     assert r["rclpy_ms"]["request_deserialize"] > 0, r
