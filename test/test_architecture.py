@@ -377,3 +377,17 @@ def test_imports_are_resolved(module, source, expected, tmp_path):
         for t in imp.targets:
             deps |= _loaded(module, t, files)
     assert deps == expected
+
+
+def test_map_kernels_release_the_gil():
+    """The node's queries and callbacks run Python beside the worker's kernels (docs/node-performance.md): every
+    compiled kernel of the core and the hierarchy that is called on its own (not inlined) releases the GIL."""
+    held = []
+    for path in sorted((REPO / "gem_occ_ros" / "core").glob("*.py")) + sorted(
+        (REPO / "gem_occ_ros" / "hierarchy").glob("*.py")
+    ):
+        for lineno, line in enumerate(path.read_text().splitlines(), 1):
+            s = line.strip()
+            if s.startswith(("@nb.njit", "@numba.njit")) and "inline=" not in s and "nogil=True" not in s:
+                held.append(f"{path.relative_to(REPO)}:{lineno}: {s}")
+    assert not held, "kernels holding the GIL:\n" + "\n".join(held)

@@ -40,7 +40,7 @@ __all__ = ["FreeSpaceCache", "apply_free_beta", "free_space_beta"]
 _SQRT1_2 = 1.0 / math.sqrt(2.0)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _beta_kernel(
     mu: np.ndarray, cov: np.ndarray, depth: np.ndarray, sig: np.ndarray, K: np.ndarray, R_cw: np.ndarray,
     t_cw: np.ndarray, cam: np.ndarray, k_margin: float, window: int, beta: np.ndarray,
@@ -122,7 +122,7 @@ def free_space_beta(
     return beta
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _apply_beta(
     beta: np.ndarray, logodds: np.ndarray, free_count: np.ndarray, min_beta: float, dl_free: float, lmin: float
 ) -> np.ndarray:
@@ -149,7 +149,7 @@ def apply_free_beta(store: FreeBetaRows, beta: np.ndarray, cfg: CoreConfig) -> i
 # ---------------------------------------------------------------------------------------- the free cache
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _lookup(
     points: np.ndarray, keys: np.ndarray, counts: np.ndarray, masks: np.ndarray, vox: float, min_count: int
 ) -> np.ndarray:
@@ -294,7 +294,7 @@ class FreeSpaceCache:
         return int(self._keys.nbytes + self._vals.nbytes)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _occupied_entries(keys: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # Two passes over the table (a boolean mask and three fancy-index copies took 10x longer).
     used = 0
@@ -314,7 +314,7 @@ def _occupied_entries(keys: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, n
     return out_k, out_c, out_m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _merge_entries(keys: np.ndarray, vals: np.ndarray, new_keys: np.ndarray, new_vals: np.ndarray, used: int) -> int:
     for i in range(new_keys.shape[0]):
         s, new = insert_slot(keys, new_keys[i])
@@ -325,7 +325,7 @@ def _merge_entries(keys: np.ndarray, vals: np.ndarray, new_keys: np.ndarray, new
     return used
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _delete_entries(keys: np.ndarray, vals: np.ndarray, gone: np.ndarray) -> int:
     # Linear probing without tombstones: after a slot is emptied, every entry of the run after it is taken
     # out and inserted again, so none is left behind a hole its probe would stop at.

@@ -24,7 +24,7 @@ HALF_TO_FLOAT32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np
 """float32 value of every float16 bit pattern (numba reads float16 arrays as uint16 through this table)."""
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _first_at_least(qx: np.ndarray, v: int) -> int:
     lo, hi = 0, qx.shape[0]
     while lo < hi:
@@ -36,7 +36,7 @@ def _first_at_least(qx: np.ndarray, v: int) -> int:
     return lo
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _splat_compact(
     q: np.ndarray, cov_h: np.ndarray, lo_h: np.ndarray, prob8: np.ndarray, share8: np.ndarray, share_scale: np.float32,
     half: np.ndarray, anchor: np.ndarray, mu_step: float, cov_scale: np.float32, max_ext: np.ndarray, bmin: np.ndarray,

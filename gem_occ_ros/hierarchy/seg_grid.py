@@ -26,7 +26,7 @@ def core_mask(open_: np.ndarray, wall: np.ndarray, *, voxel: float, radius: floa
     return _core_kernel(open_, wall, offsets)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _core_kernel(open_: np.ndarray, wall: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     nx, ny, nz = open_.shape
     out = open_.copy()
@@ -42,7 +42,7 @@ def _core_kernel(open_: np.ndarray, wall: np.ndarray, offsets: np.ndarray) -> np
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def footprint_columns(lab: np.ndarray, n_lab: int) -> np.ndarray:
     """Per label 0..n_lab, the (x, y) columns holding at least one of its voxels (label 0 counts none)."""
     nx, ny, nz = lab.shape
@@ -89,7 +89,7 @@ def _step(c: int, d: int, i: int, j: int, k: int, nx: int, ny: int, nz: int, fac
     return c + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def label_components(mask: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     """6-connected components of ``mask`` through passable faces, numbered 1.. in raster order of their first
     voxel (as ``scipy.ndimage.label`` numbers them); returns (int32 labels, count)."""
@@ -120,7 +120,7 @@ def label_components(mask: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, i
     return lab, count
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces: bool) -> None:
     """Multi-source breadth-first label growth, 6-connected, through ``passable`` voxels (in place), and
     with ``use_faces`` only through passable faces; sources are the labelled voxels, in raster order."""
@@ -148,7 +148,7 @@ def bfs(labels: np.ndarray, passable: np.ndarray, faces: np.ndarray, use_faces: 
                 tail += 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def index_bounds(a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     """Fold the per-column min / max of int (N, 3) ``a`` into ``lo`` and ``hi`` (in place, one pass)."""
     for r in range(a.shape[0]):
@@ -166,7 +166,7 @@ def wall_voxels(mu: np.ndarray, logodds: np.ndarray, threshold: float, voxel: fl
     return _wall_kernel(mu, logodds, logodds.dtype.type(threshold), float(voxel))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _wall_kernel(mu: np.ndarray, logodds: np.ndarray, threshold: np.floating, voxel: float) -> np.ndarray:
     n = 0
     for i in range(logodds.shape[0]):

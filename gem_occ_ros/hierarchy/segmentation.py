@@ -123,7 +123,7 @@ class Segmentation:
         return int(self.owner.nbytes + self.open_labels.nbytes)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _lookup_kernel(pts: np.ndarray, owner: np.ndarray, origin: np.ndarray, inv_voxel: float) -> np.ndarray:
     n = pts.shape[0]
     nx, ny, nz = owner.shape
@@ -137,7 +137,7 @@ def _lookup_kernel(pts: np.ndarray, owner: np.ndarray, origin: np.ndarray, inv_v
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _lookup_keys_kernel(
     keys: np.ndarray, voxel: float, owner: np.ndarray, origin: np.ndarray, inv_voxel: float
 ) -> np.ndarray:
@@ -155,7 +155,7 @@ def _lookup_keys_kernel(
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _split_table_kernel(
     keys: np.ndarray, voxel: float, owner: np.ndarray, origin: np.ndarray, inv_voxel: float, seg_ids: np.ndarray,
     wanted: np.ndarray,
@@ -198,7 +198,7 @@ def _free_bits(fine: np.ndarray, bit_factor: int, fac: int, origin: np.ndarray, 
     return _free_bits_kernel(fine, bit_factor, fac, np.asarray(origin, np.int64), shape, dtype)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _free_bits_kernel(
     fine: np.ndarray,
     bit_factor: int,
@@ -243,7 +243,7 @@ def _passable_faces(bits: np.ndarray, open_: np.ndarray, fac: int) -> np.ndarray
     return _faces_kernel(bits, open_, np.array(last, dtype=np.uint64), shifts)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _faces_kernel(bits: np.ndarray, open_: np.ndarray, last: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     nx, ny, nz = open_.shape
     faces = np.zeros((3, nx, ny, nz), dtype=np.bool_)
