@@ -8,6 +8,7 @@ timers answering while a frame integrates (the map is behind the pipeline's lock
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import sys
@@ -437,6 +438,10 @@ def main(args: list[str] | None = None) -> int:
         return 1
     executor = MultiThreadedExecutor(num_threads=node.executor_threads)
     executor.add_node(node)
+    # The objects made so far (modules, compiled kernels, rclpy's) live as long as the process: moved out of the
+    # collector's reach, a full collection no longer walks them while holding the GIL (44 ms for the 136k objects
+    # of a warmed-up mapper on this machine, during which no callback, no query and no Python of the worker runs).
+    gc.freeze()
     try:
         # spin_once with a timeout (not spin()): the main thread returns to Python often enough to see the flag.
         while not stop.is_set() and rclpy.ok():
