@@ -38,20 +38,18 @@ SubmapGraph = tuple[list[SubmapNode], list[GraphEdge], int]
 """(submaps, edges, active submap id) as the node publishes them."""
 
 
-def _unique_cells(ijk: np.ndarray) -> np.ndarray:
-    """Rows of the (N, 3) non-negative cell indices ``ijk``, deduplicated in lexicographic order.
+def _cell_keys(ijk: np.ndarray) -> np.ndarray:
+    """(N,) int64 keys of the (N, 3) non-negative cell indices ``ijk``, equal exactly for equal rows.
 
-    Same result as ``np.unique(ijk, axis=0)``, which sorts rows as void records: 92 ms for 48k rows against
-    8 ms for one int64 key per row (measured on the 225k-Gaussian demo map), in the publish timer, where it
-    also holds the GIL the integrating worker needs.
+    One packed int64 per row where the indices fit (sorting them is 10x faster than ``np.unique`` over rows,
+    which sorts void records: 92 ms against 8 ms for 48k rows), else the row's rank among the distinct rows.
     """
     # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
-    from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
+    from gem_occ_ros.core.spatial_hash import pack_keys
 
-    # Packed keys sort x-major like the rows do, within their range of ±2^20 cells.
-    if ijk.shape[0] == 0 or int(ijk.max()) >= 1 << 20:
-        return np.unique(ijk.reshape(-1, 3), axis=0)
-    return unpack_keys(np.unique(pack_keys(ijk)))
+    if ijk.shape[0] == 0 or int(ijk.max()) < 1 << 20:
+        return pack_keys(ijk)
+    return np.unique(ijk.reshape(-1, 3), axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
 
 
 def _no_voxels() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -436,15 +434,23 @@ class MapAccess:
         res = self.config.node.publish_resolution
         with self.reading() as m:
             mu = m.centres_in_box(lo, hi)
-        # Occupied cells hold Gaussians (sigma <= mapper.max_sigma < a voxel), so only the cells of the Gaussian
-        # centres in the scope are queried, not the dense box (1e4 points instead of 1e6 cells).
-        keys = _unique_cells(np.floor((mu - lo) / res).astype(np.int64))
-        centres = lo + (keys + 0.5) * res
-        if not len(centres):
+        if not len(mu):
             return _no_voxels()
-        r = self.query(centres, want_view=False)
+        # A cell is published when it holds the centre of a Gaussian that is OCCUPIED at its own centre: the
+        # surface's own cells. The occupied band is about a centimetre thick along a surface's normal, so a
+        # surface on a cell face is OCCUPIED at neither neighbouring cell centre; its Gaussians' centres still
+        # lie in the cells it passes through. Each cell shows the label and P_occ of its most probable centre.
+        r = self.query(mu, want_view=False)
         occ = np.flatnonzero(r.state == STATE_OCCUPIED)
-        return centres[occ].astype(np.float32), r.label[occ].astype(np.uint8), r.p_occ[occ].astype(np.float32)
+        if not len(occ):
+            return _no_voxels()
+        ijk = np.floor((mu[occ] - lo) / res).astype(np.int64)
+        p_occ = r.p_occ[occ]
+        keys = _cell_keys(ijk)
+        order = np.lexsort((-p_occ, keys))  # by cell, the most probable centre first
+        first = order[np.r_[True, keys[order[1:]] != keys[order[:-1]]]]
+        centres = lo + (ijk[first] + 0.5) * res
+        return centres.astype(np.float32), r.label[occ][first].astype(np.uint8), p_occ[first].astype(np.float32)
 
     def submap_graph(self, stamp_ns: int = 0) -> SubmapGraph:
         """The building graph; without room submaps, one submap spanning the map (updated at ``stamp_ns``)."""
