@@ -51,6 +51,9 @@ STORM_CALL_BOUND_S = 20.0  # the storm's client timeout
 ANSWER_BOUND_S = LINE_WAIT_S + QUERY_BOUND_S  # any call: its wait in line, then one query
 STORM_RESEND_S = 15.0  # a resend only for a call surely lost: resends of slow calls lengthen the line
 STORM_RATE_FLOOR = 0.25  # integrated frames/s during the storm over the rate before it
+STORM_WINDOW_S = 3.0
+"""The storm's rate is counted over at least this long from its start: /diagnostics counts the integrated frames
+once a second, and a storm answered within a second would otherwise see no count change at all."""
 INTEGRATE_MS_BOUND = 5000.0  # the slowest integrate /diagnostics reports during the storm
 
 
@@ -97,6 +100,7 @@ def test_overload_memory_queries_drops_and_storm(write_params, start_node, clien
         timeout=STORM_CALL_BOUND_S,
         resend_after=STORM_RESEND_S,
     )
+    time.sleep(max(0.0, s0 + STORM_WINDOW_S - time.monotonic()))
     storm_hz = (client.diag("integrated") - n0) / (time.monotonic() - s0)
     integrate_ms_max = client.diag("integrate_ms_max")
     feeder.stop()
