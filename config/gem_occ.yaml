@@ -16,7 +16,7 @@ gem_occ:
       noise_b: 0.002
       use_predicted_sigma: true
       min_sigma: 0.015
-      min_sigma_par: 0.010
+      min_sigma_par: 0.009
       thin_axis: normal
       normal_px: 3
       max_sigma: 0.033
@@ -44,7 +44,7 @@ gem_occ:
       prune_free_count: 5
       prune_entropy: 0.95
       prune_min_obs: 3
-      tau_occ: 0.5
+      tau_occ: 0.45
       box_sample_resolution: 0.05  # coarser box queries are evaluated on sub-cells of this size
       query_cutoff: 3.0
       num_threads: 2                # numba threads; OpenMP waits passively (gem_occ_ros/__init__.py)

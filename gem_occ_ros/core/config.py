@@ -48,9 +48,9 @@ class CoreConfig(ConfigSection):
         max=0.5,
     )
     min_sigma_par: float = param(
-        0.010,
-        "Lower bound (m) of sigma_par, the evidence axis along the viewing ray: the thickness of the occupied band "
-        "in front of a surface",
+        0.009,
+        "Lower bound (m) of sigma_par, the evidence's thin axis (along the surface normal or the ray, thin_axis): "
+        "the thickness of the occupied band in front of a surface",
         min=0.001,
         max=0.5,
     )
@@ -120,7 +120,9 @@ class CoreConfig(ConfigSection):
         3, "Labelled observations (count times labelled share) a Gaussian needs before the entropy rule", min=1
     )
     # --- query (B.2)
-    tau_occ: float = param(0.5, "OCCUPIED when P_occ > tau_occ", min=0.0, max=1.0)
+    # 0.45, not 0.5: with an occupied band about a centimetre thick, 0.5 misses the 5 cm cells whose face a
+    # surface lies on (measured against 0.5 in docs/paper-fidelity.md).
+    tau_occ: float = param(0.45, "OCCUPIED when P_occ > tau_occ", min=0.0, max=1.0)
     box_sample_resolution: float = param(
         0.05,
         "Box queries coarser than this are evaluated on sub-cells of at most this size; a cell is OCCUPIED if any "

@@ -29,7 +29,7 @@ def _two(cfg):
 
 
 def test_kappa_and_pocc_by_hand():
-    cfg = CoreConfig()
+    cfg = CoreConfig(tau_occ=0.5)
     s = _two(cfg)
     r = query_points(s, None, np.array([[0.02, 0, 0], [0.0, 0, 0], [1.0, 1.0, 1.0]]), cfg)
     k1 = math.exp(-0.5 * (0.02 / 0.02) ** 2)  # x=0.02: 1 sigma from g0
