@@ -439,7 +439,7 @@ def main(args: list[str] | None = None) -> int:
     executor = MultiThreadedExecutor(num_threads=node.executor_threads)
     executor.add_node(node)
     # The objects made so far (modules, compiled kernels, rclpy's) live as long as the process: moved out of the
-    # collector's reach, a full collection no longer walks them while holding the GIL (44 ms for the 136k objects
+    # collector's reach, they are not walked by a full collection, which holds the GIL (44 ms for the 136k objects
     # of a warmed-up mapper on this machine, during which no callback, no query and no Python of the worker runs).
     gc.freeze()
     try:
