@@ -27,6 +27,7 @@ from gem_occ_ros.core.evidence import EvidenceBatch, build_evidence, check_evide
 from gem_occ_ros.core.freespace import FreeSpaceCache, apply_free_beta, free_space_beta
 from gem_occ_ros.core.fusion import fuse_evidence
 from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.kernel_threads import set_kernel_threads
 from gem_occ_ros.types import LocalEvidence
 
 __all__ = [
@@ -144,8 +145,7 @@ def _carve_with_threads(
     cfg: CoreConfig,
     threads: int,
 ) -> int:
-    # numba keeps the kernel thread count per calling thread: the carve uses the caller's.
-    nb.set_num_threads(threads)
+    set_kernel_threads(threads)  # numba keeps the count per calling thread: the carve uses the caller's
     return _carve(free, evidences, cleaned, cfg)
 
 
