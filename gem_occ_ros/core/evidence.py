@@ -181,9 +181,8 @@ below about 76 degrees) plus 3 sigma_par of noise; steeper steps are depth edges
 
 @nb.njit(cache=True, nogil=True)
 def _side(
-    depth: np.ndarray, v: int, u: int, dv: int, du: int, d: float, fx: float, fy: float, cx: float, cy: float,
-    tol: float,
-) -> tuple[float, float, float]:  # fmt: skip
+    depth: np.ndarray, v: int, u: int, dv: int, du: int, d: float, xs: np.ndarray, ys: np.ndarray, tol: float
+) -> tuple[float, float, float]:
     # Camera-frame step from pixel (v, u)'s point to the neighbour at -(dv, du) or +(dv, du) with the smaller
     # depth step: a one-sided difference does not straddle a depth edge. Zero when neither is within tol.
     h, w = depth.shape
@@ -198,8 +197,8 @@ def _side(
         if not dn > 0 or abs(dn - d) >= best:
             continue
         best = abs(dn - d)
-        bx = (uu - cx) / fx * dn - (u - cx) / fx * d
-        by = (vv - cy) / fy * dn - (v - cy) / fy * d
+        bx = xs[uu] * dn - xs[u] * d
+        by = ys[vv] * dn - ys[v] * d
         bz = dn - d
     return bx, by, bz
 
@@ -228,6 +227,13 @@ def _lift(
     eta = np.empty(m, dtype=np.float32)
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     f = 0.5 * (fx + fy)
+    # (u - cx) / fx per column and (v - cy) / fy per row, once per image rather than per pixel and neighbour.
+    xs = np.empty(w)
+    for u in range(w):
+        xs[u] = (u - cx) / fx
+    ys = np.empty(h)
+    for v in range(h):
+        ys[v] = (v - cy) / fy
     for r in nb.prange(rows):
         i = per_row[r]
         v = r * stride
@@ -235,8 +241,8 @@ def _lift(
             d = np.float64(depth[v, u])
             if not d > 0:
                 continue
-            xc = (u - cx) / fx
-            yc = (v - cy) / fy
+            xc = xs[u]
+            yc = ys[v]
             pc0, pc1, pc2 = xc * d, yc * d, d
             # Ray direction in the world: R (xc, yc, 1), normalized.
             r0 = T[0, 0] * xc + T[0, 1] * yc + T[0, 2]
@@ -254,8 +260,8 @@ def _lift(
             sl = min(max(np.float64(sig[v, u]), min_sigma_par), max_sigma)
             if normal_px > 0 and sl < sp:
                 tol = _MAX_SLOPE * d * normal_px / f + 3.0 * sl
-                ax, ay, az = _side(depth, v, u, 0, normal_px, d, fx, fy, cx, cy, tol)
-                bx, by, bz = _side(depth, v, u, normal_px, 0, d, fx, fy, cx, cy, tol)
+                ax, ay, az = _side(depth, v, u, 0, normal_px, d, xs, ys, tol)
+                bx, by, bz = _side(depth, v, u, normal_px, 0, d, xs, ys, tol)
                 n0 = ay * bz - az * by
                 n1 = az * bx - ax * bz
                 n2 = ax * by - ay * bx
@@ -277,8 +283,13 @@ def _lift(
             for c in range(n_c):
                 ps += max(sem[v, u, c], 0.0)
             # A predictor may hand over unnormalized rows; an all-zero row stays zero: no label.
-            for c in range(n_c):
-                prob[i, c] = max(sem[v, u, c], 0.0) / ps if ps > 0 else 0.0
+            # A row that sums to 1 (a one-hot label) is its own quotient: the same bits without the divisions.
+            if ps == 1.0:
+                for c in range(n_c):
+                    prob[i, c] = max(sem[v, u, c], 0.0)
+            else:
+                for c in range(n_c):
+                    prob[i, c] = max(sem[v, u, c], 0.0) / ps if ps > 0 else 0.0
             eta[i] = min(max(conf[v, u], 0.0), 1.0)
             i += 1
     return mu, cov, prob, eta
