@@ -68,6 +68,8 @@ gem_occ:
       enabled: true                # false = one flat Gaussian store (to measure the difference)
       segment_period: 10           # observations between room re-segmentations
       segment_min_growth: 0.0      # ...only if the cache's free space grew by this share since the last (0 = always)
+      segment_lag: 5               # observations from reading the map for a re-segmentation to applying it
+      segment_thread: true         # compute it on a worker thread meanwhile (false = on the period observation)
       segment_voxel: 0.2           # m: segmentation grid voxel (multiple of mapper.free_voxel)
       door_width: 1.1              # m: openings narrower than this separate rooms
       min_room_area: 1.0           # m^2: smaller room cores are absorbed
@@ -124,6 +126,7 @@ gem_occ:
       query_wait_timeout: 10.0     # s a call may wait for its turn before it is answered "busy"
       read_view_hold: 2.0          # s after a query during which each frame leaves a copy for readers; 0 = none
       query_threads: 1             # kernel threads of a query_occupancy call / the cloud; 1 = no wait for the worker
+      gil_switch_interval: 0.001   # s; Python's GIL switch interval in the node process (Python's own: 0.005)
       autosave_period: 0.0         # s; 0 = never
       autosave_on_shutdown: false
       autosave_path: autosave.gemocc   # relative to map_dir

@@ -30,6 +30,20 @@ class HierarchyConfig(ConfigSection):
         min=0.0,
         max=1.0,
     )
+    segment_lag: int = param(
+        5,
+        "A re-segmentation reads the map on its period observation and is applied this many observations "
+        "later (or on the next period observation, if that comes first); 0 = applied on the period "
+        "observation itself",
+        min=0,
+        max=10000,
+    )
+    segment_thread: bool = param(
+        True,
+        "Compute a re-segmentation on a worker thread while the next observations integrate (the same map "
+        "as computing it on the period observation: input and point of application are fixed); false = on "
+        "the period observation",
+    )
     segment_voxel: float = param(
         0.2,
         "Voxel (m) of the segmentation grid, rounded to a multiple of mapper.free_voxel (coarser = faster)",

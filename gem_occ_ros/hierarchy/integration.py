@@ -9,6 +9,7 @@ falling in them is fused into them in place.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -29,8 +30,9 @@ from gem_occ_ros.core.steps import (
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactGaussians
-from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget, expired, note_visit
-from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment
+from gem_occ_ros.hierarchy.deferred import PendingSegmentation
+from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget, expired, file_free, note_visit
+from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment_from, segment_input
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.topology import track_camera
 from gem_occ_ros.types import LocalEvidence
@@ -52,6 +54,7 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
     t = time.perf_counter()
     stamp_ns = round(obs.stamp * NS_PER_S)
     hit, glimpsed = touched(s, evidences, obs.batches)
+    paged_in = False
     for sid in hit:
         sm = s.submaps.get(sid)
         if sm is None:
@@ -59,6 +62,7 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
         if not sm.active:
             note_visit(s, sm)
             activate(s, sid)
+            paged_in = True
         sm.last_touch = s.frames
         sm.last_update_ns = stamp_ns
     ms["cache"] = _lap(t)
@@ -103,31 +107,50 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
     ms["maintenance"] = _lap(t)
 
     t = time.perf_counter()
-    # The re-segmentation is split over two observations (bounded work per frame): the segmentation is
-    # computed on a period observation and applied (ids, reassignment, edges) on the next one.
-    reseg = s.pending is not None
-    if reseg:
-        apply_segmentation(s, s.pending)
-        s.pending = None
-    if s.frames == 1:
-        resegment(s)
-        reseg = True
-    elif s.frames % s.hcfg.segment_period == 0 and explored_more(s):
-        s.pending = segment(s)
-        reseg = True
+    # Bounded work per frame: a re-segmentation reads the map on a period observation and is applied on a
+    # later one (computed meanwhile on the worker thread, or on the period observation itself); a submap
+    # leaves the cache on an observation that pages none in and applies or computes no segmentation, and
+    # its free voxels are filed on a later one that does none of these.
+    busy = _resegment_step(s, paged_in)
     track_camera(s, np.asarray(evidences[0].T_world_cam, float)[:3, 3])
     leaving = expired(s)
-    # Bounded work per frame: no deactivation on a re-segmentation frame, and at most
-    # ``deactivate_per_frame`` submaps (the longest untouched first); the others wait a frame in the cache.
-    if not reseg and leaving:
+    if not busy and not paged_in and leaving:
+        # At most ``deactivate_per_frame`` submaps leave per observation (the longest untouched first); the
+        # others wait in the cache.
         k = s.hcfg.deactivate_per_frame
-        deactivate(s, *(leaving[:k] if k > 0 else leaving))
+        deactivate(s, *(leaving[:k] if k > 0 else leaving), file=False)
+    elif s.unfiled and not busy and not paged_in:
+        file_free(s)
     enforce_budget(s)
     lod.after_observation(s)
     ms["hierarchy"] = _lap(t)
     ms["total"] = sum(ms.values())
     st.num_gaussians = s.num_gaussians
     return st
+
+
+def _resegment_step(s: HierarchyState, paged_in: bool) -> bool:
+    """Apply a pending re-segmentation that is due (from its observation on, the first that paged no submap
+    in, at the latest on the next period observation), take a new one on a period observation; whether
+    this observation applied or computed one."""
+    h = s.hcfg
+    period = s.frames % h.segment_period == 0
+    busy = False
+    if s.pending is not None and ((s.frames >= s.pending.apply_at and not paged_in) or period):
+        apply_segmentation(s, s.pending.result())
+        s.pending = None
+        busy = True
+    if s.frames == 1:
+        resegment(s)
+        return True
+    if period and explored_more(s):
+        compute = functools.partial(segment_from, segment_input(s))
+        if h.segment_lag == 0:
+            apply_segmentation(s, compute())
+            return True
+        s.pending = PendingSegmentation(compute, apply_at=s.frames + h.segment_lag, background=h.segment_thread)
+        busy = busy or not h.segment_thread
+    return busy
 
 
 def touched(

@@ -76,8 +76,12 @@ def expired(s: HierarchyState) -> list[int]:
     return sorted(out, key=lambda i: (s.submaps[i].last_touch, i))
 
 
-def deactivate(s: HierarchyState, *ids: int) -> None:
-    """Move submaps out of the cache (one pass over the cache and the free cache for all of them)."""
+def deactivate(s: HierarchyState, *ids: int, file: bool = True) -> None:
+    """Move submaps out of the cache (one pass over the cache and the free cache for all of them).
+
+    ``file``: file the active free voxels of inactive submaps now (:func:`file_free`); False leaves them
+    in the active free cache (where queries and segmentations read them as well) and sets ``s.unfiled``.
+    """
     ids = tuple(i for i in ids if i in s.submaps and s.submaps[i].active)
     if not ids:
         return
@@ -96,12 +100,16 @@ def deactivate(s: HierarchyState, *ids: int) -> None:
         sm.left_at = s.frames
         s.events.append(("deactivate", sid, ()))
     s.cache.remove(np.isin(own, ids))
-    file_free(s)
+    if file:
+        file_free(s)
+    else:
+        s.unfiled = True
 
 
 def file_free(s: HierarchyState) -> None:
     """Move the active free voxels owned by inactive submaps into their compact free sets (taken out of the
     active free cache one by one: what stays is not re-hashed)."""
+    s.unfiled = False
     if s.seg is None or len(s.free) == 0:
         return
     wanted = np.zeros(max(s.submaps, default=0) + 1, dtype=bool)

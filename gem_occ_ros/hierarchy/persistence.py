@@ -69,7 +69,7 @@ def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "edges": [e.to_dict() for _, e in sorted(s.edges.items())],
         "seg_voxel": s.seg.voxel if s.seg is not None else s.free.voxel,
         "frames": s.frames, "current": s.current, "cursor": s.cursor, "next_id": s.next_id,
-        "recheck": sorted(s.recheck),
+        "recheck": sorted(s.recheck), "unfiled": s.unfiled,
     }  # fmt: skip
     return header, arrays
 
@@ -135,6 +135,7 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
         # Files without the list: every inactive submap is re-assigned in full (the same outcome, slower).
         recheck = header.get("recheck", [i for i, sm in s.submaps.items() if not sm.active])
         s.recheck = {int(i) for i in recheck}
+        s.unfiled = bool(header.get("unfiled", False))
     except (KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
     # Maps written without summaries (or with another lod_voxel) get them now.

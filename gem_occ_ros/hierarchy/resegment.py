@@ -8,12 +8,17 @@ to the submap that owns it.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 
 from gem_occ_ros.core.arrays import column_minmax
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.spatial_hash import pack_keys, unpack_keys
 from gem_occ_ros.core.store import FIELDS, GaussianStore
+from gem_occ_ros.hierarchy.compact import CompactFree
+from gem_occ_ros.hierarchy.config import HierarchyConfig
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.paging import activate, compact_config, put_inactive, store_inactive
 from gem_occ_ros.hierarchy.seg_grid import index_bounds
@@ -24,6 +29,7 @@ from gem_occ_ros.hierarchy.topology import update_edges, update_levels
 
 __all__ = [
     "OwnerChanges",
+    "SegmentInput",
     "apply_segmentation",
     "explored_more",
     "file_into",
@@ -35,6 +41,8 @@ __all__ = [
     "reassign",
     "resegment",
     "segment",
+    "segment_from",
+    "segment_input",
 ]
 
 
@@ -49,21 +57,58 @@ def explored_more(s: HierarchyState) -> bool:
     return share <= 0 or (s.new_free > 0 and s.new_free >= share * len(s.free))
 
 
+@dataclass(frozen=True)
+class SegmentInput:
+    """What a segmentation reads of the map, taken on one observation (``segment_input``): arrays the
+    following observations change are copies, the others (the inactive submaps' free sets and wall voxels,
+    which are replaced, never changed in place) references.
+
+    Attributes:
+        cache_free: (F, 3) int64 indices of the active free cache's voxels with enough rays.
+        submap_free: The free sets of the submaps that have one.
+        walls: Wall voxel indices of the cache (one per wall Gaussian) and of each inactive submap.
+        min_count: Rays a free voxel needs (``mapper.free_min_count``).
+        voxel: Free-cache voxel (m).
+        hcfg: The ``hierarchy`` section.
+    """
+
+    cache_free: np.ndarray
+    submap_free: tuple[CompactFree, ...]
+    walls: tuple[np.ndarray, ...]
+    min_count: int
+    voxel: float
+    hcfg: HierarchyConfig
+
+
 def segment(s: HierarchyState) -> Segmentation | None:
     """The room segmentation of the current evidence (first half of :func:`resegment`, changes nothing
     but the count of free voxels new since the last one)."""
+    return segment_from(segment_input(s))
+
+
+def segment_input(s: HierarchyState) -> SegmentInput:
+    """Take what the segmentation of the current evidence reads (resets the count of free voxels new since
+    the last segmentation)."""
     s.new_free = 0
     mc = s.cfg.free_min_count
     fa = s.free.arrays()
-    frees = [unpack_keys(fa["keys"][fa["counts"] >= mc])]
-    frees += [sm.free.ijk(mc) for sm in s.submaps.values() if sm.free is not None]
-    free_ijk = np.concatenate(frees)
     # The grid only marks wall voxels: the cache's need no de-duplication (a sort of the whole cache).
     walls = [s.wall_ijk(s.cache.mu, s.cache.logodds, unique=False)]
     walls += [sm.wall_ijk for sm in s.submaps.values() if not sm.active]
-    wall_ijk = np.concatenate([w.astype(np.int64) for w in walls]) if walls else np.zeros((0, 3), np.int64)
-    voxel = s.free.voxel
-    f = max(1, round(s.hcfg.segment_voxel / voxel))
+    return SegmentInput(
+        cache_free=unpack_keys(fa["keys"][fa["counts"] >= mc]),
+        submap_free=tuple(sm.free for sm in s.submaps.values() if sm.free is not None),
+        walls=tuple(walls), min_count=mc, voxel=s.free.voxel, hcfg=s.hcfg,
+    )  # fmt: skip
+
+
+def segment_from(inp: SegmentInput) -> Segmentation | None:
+    """The room segmentation of ``inp`` (reads nothing else: safe on another thread)."""
+    h = inp.hcfg
+    free_ijk = np.concatenate([inp.cache_free] + [f.ijk(inp.min_count) for f in inp.submap_free])
+    wall_ijk = np.concatenate([w.astype(np.int64) for w in inp.walls])
+    voxel = inp.voxel
+    f = max(1, round(h.segment_voxel / voxel))
     bounds = None
     if len(free_ijk):
         e_lo, e_hi = np.full(3, np.iinfo(np.int64).max), np.full(3, np.iinfo(np.int64).min)
@@ -71,12 +116,12 @@ def segment(s: HierarchyState) -> Segmentation | None:
         index_bounds(wall_ijk, e_lo, e_hi)
         bounds = (e_lo, e_hi)
         cells = float(np.prod(e_hi - e_lo + 3)) / f**3
-        if cells > s.hcfg.max_grid_voxels:
+        if cells > h.max_grid_voxels:
             # A map too large for the grid is segmented on coarser voxels (bounded time and memory).
-            f = int(np.ceil(f * (cells / s.hcfg.max_grid_voxels) ** (1 / 3)))
+            f = int(np.ceil(f * (cells / h.max_grid_voxels) ** (1 / 3)))
     return segment_rooms(
-        free_ijk, wall_ijk, voxel=voxel * f, door_width=s.hcfg.door_width,
-        min_room_area=s.hcfg.min_room_area, min_opening_voxels=s.hcfg.min_opening_voxels,
+        free_ijk, wall_ijk, voxel=voxel * f, door_width=h.door_width,
+        min_room_area=h.min_room_area, min_opening_voxels=h.min_opening_voxels,
         free_factor=f, bounds=bounds,
     )  # fmt: skip
 
@@ -89,8 +134,12 @@ def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
     keys = pack_keys(ijk)
     old_seg, old_ids = s.seg, s.seg_ids
     label_to_id = match_ids(s, keys, labels, seg)
-    seg.owner = seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner
-    seg.open_labels = np.zeros((0, 0, 0), np.int16)  # not needed past this point
+    # A new object: the one given may be shared (a pending segmentation of read views of this memory).
+    seg = dataclasses.replace(
+        seg,
+        owner=seg.owner.astype(np.int16) if len(label_to_id) < 32767 else seg.owner,
+        open_labels=np.zeros((0, 0, 0), np.int16),  # not needed past this point
+    )
     s.seg = seg
     s.seg_ids = label_to_id
     order = np.argsort(keys)
@@ -229,15 +278,21 @@ def reassign(s: HierarchyState, *, changed: OwnerChanges | None = None) -> None:
     carving changes no centre) is skipped: its Gaussians have the owners they had then, when at most the
     flicker allowance had another, so checking it would move nothing. None: every inactive submap is checked.
     """
-    if s.cache.n:
-        own = s.owner(s.cache.mu)
-        inactive = [int(i) for i in np.unique(own) if i in s.submaps and not s.submaps[int(i)].active]
-        if inactive:
-            out = np.isin(own, inactive)
+    # Owners of the cache rows, computed once: the ones staying are counted from it below.
+    stay = s.owner(s.cache.mu) if s.cache.n else np.zeros(0, np.int32)
+    if len(stay):
+        idle = np.zeros(max(int(stay.max()), max(s.submaps, default=0)) + 1, dtype=bool)
+        idle[[i for i, sm in s.submaps.items() if not sm.active]] = True
+        idle[0] = False
+        out = idle[stay]
+        if out.any():
             arrays = {k: getattr(s.cache, k)[out] for k in FIELDS}
-            for o in inactive:
-                file_into(s, s.submaps[o], {k: v[own[out] == o] for k, v in arrays.items()})
+            own_out = stay[out]
+            for o in np.flatnonzero(np.bincount(own_out)).tolist():
+                file_into(s, s.submaps[o], {k: v[own_out == o] for k, v in arrays.items()})
             s.cache.remove(out)
+            stay = stay[~out]
+    n_stay = s.cache.n
     for sid in [i for i, sm in s.submaps.items() if not sm.active]:
         sm = s.submaps[sid]
         g = sm.gaussians
@@ -255,14 +310,16 @@ def reassign(s: HierarchyState, *, changed: OwnerChanges | None = None) -> None:
         # see both sides anyway); a real change of ownership (split, merge, a grown room) moves them.
         if moved.sum() > max(50, 0.02 * g.n):
             move_out(s, sid, own, moved)
-    counts = np.bincount(s.owner(s.cache.mu), minlength=s.next_id) if s.cache.n else None
+    # Rows appended to the cache since (moved into active submaps) follow the ones that stayed.
+    own_all = np.concatenate([stay, s.owner(s.cache.mu[n_stay:])]) if s.cache.n > n_stay else stay
+    counts = np.bincount(own_all, minlength=s.next_id) if s.cache.n else None
     for sid, sm in s.submaps.items():
         if sm.active:
             sm.num_gaussians = int(counts[sid]) if counts is not None and sid < len(counts) else 0
         elif sm.gaussians is not None:
             sm.num_gaussians = sm.gaussians.n
     # Empty submaps with no region left disappear.
-    alive = {int(v) for v in np.unique(s.region_ids)}
+    alive = set(np.flatnonzero(np.bincount(s.region_ids)).tolist()) if len(s.region_ids) else set()
     for sid in [i for i, sm in s.submaps.items() if i not in alive and sm.num_gaussians == 0]:
         del s.submaps[sid]
         s.edges = {k: e for k, e in s.edges.items() if sid not in k}

@@ -31,6 +31,7 @@ from gem_occ_ros.core.spatial_hash import key_bounds, pack_keys, unpack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactGaussians
 from gem_occ_ros.hierarchy.config import HierarchyConfig
+from gem_occ_ros.hierarchy.deferred import PendingSegmentation
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.seg_grid import wall_voxels
 from gem_occ_ros.hierarchy.segmentation import Segmentation
@@ -55,7 +56,7 @@ class HierarchyState:
         submaps: Submaps by id.
         edges: Graph edges by (smaller id, larger id).
         seg: The latest applied segmentation (None before the first).
-        pending: A segmentation computed on a period observation, applied on the next one.
+        pending: A re-segmentation taken on a period observation, applied on a later one (``hierarchy.deferred``).
         decoded: Decoded stores of inactive submaps kept for point queries, by (submap id, id of its arrays).
         seg_ids: Segmentation label -> submap id (0 = none).
         region_keys: Sorted packed keys of the open voxels of the latest segmentation.
@@ -72,6 +73,8 @@ class HierarchyState:
         offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
         lod_ms: Wall time (ms) spent refreshing level-of-detail summaries so far.
         lod_shelf: Summaries computed by this memory or its copies (shared with them).
+        unfiled: Free voxels of submaps that left the cache may still be in the active free cache (filed on
+            a later observation, ``paging.file_free``).
         recheck: Inactive submaps whose Gaussians changed since the last re-segmentation checked them
             (stored, filed into, fused, coarsened, or offloaded through one): the next checks their owners
             in full (``resegment.reassign``).
@@ -84,7 +87,7 @@ class HierarchyState:
     submaps: dict[int, Submap] = field(default_factory=dict)
     edges: dict[tuple[int, int], GraphEdge] = field(default_factory=dict)
     seg: Segmentation | None = None
-    pending: Segmentation | None = None
+    pending: PendingSegmentation | None = None
     decoded: dict[tuple[int, int], tuple[CompactGaussians, GaussianStore]] = field(default_factory=dict)
     seg_ids: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int32))
     region_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -102,6 +105,7 @@ class HierarchyState:
     lod_ms: float = 0.0
     lod_shelf: LodShelf = field(default_factory=LodShelf)
     recheck: set[int] = field(default_factory=set)
+    unfiled: bool = False
 
     @classmethod
     def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:
