@@ -167,6 +167,14 @@ class NodeConfig(ConfigSection):
         min=1,
         max=64,
     )
+    gil_switch_interval: float = param(
+        0.001,
+        "Python's GIL switch interval (s) in the gem_occ_node process: a thread coming back from a compiled kernel "
+        "(a query, the worker) waits up to this long for the GIL while another thread runs Python, once per kernel "
+        "call; Python's own 0.005 makes a read that calls a dozen kernels wait tens of ms behind the executor",
+        min=0.0001,
+        max=0.1,
+    )
     autosave_period: float = param(0.0, "Save the map to autosave_path every this many seconds; 0 = never", min=0.0)
     autosave_on_shutdown: bool = param(False, "Save the map to autosave_path when the node shuts down")
     autosave_path: str = param("autosave.gemocc", "Autosave file, relative to map_dir")

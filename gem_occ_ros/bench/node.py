@@ -49,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--read-view-hold", type=float, default=None, help="override node.read_view_hold (0 = readers wait)"
     )
     parser.add_argument("--query-threads", type=int, default=None, help="override node.query_threads")
+    parser.add_argument("--gil-switch-interval", type=float, default=None, help="override node.gil_switch_interval (s)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON here")
     parser.add_argument("--log", type=Path, default=None, help="keep the node's log here")
 
@@ -76,6 +77,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         cfg.node.read_view_hold = args.read_view_hold
     if args.query_threads is not None:
         cfg.node.query_threads = args.query_threads
+    if args.gil_switch_interval is not None:
+        cfg.node.gil_switch_interval = args.gil_switch_interval
     cfg.node.diagnostics_period = 0.5
     room = BoxRoom(width=args.width, height=args.height)
     n_distinct = 60
@@ -236,6 +239,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "read_wait_ms_max": num("reads.wait_ms_max"),
         "read_view_hold": cfg.node.read_view_hold,
         "query_threads": cfg.node.query_threads,
+        "gil_switch_interval": cfg.node.gil_switch_interval,
+        "gil_switch_ms_node": num("gil_switch_ms"),
         "gaussians": int(num("gaussians")),
         "memory_mb": num("memory_mb"),
         "queue_size": cfg.node.queue_size,
@@ -282,7 +287,8 @@ def _table(r: dict[str, Any]) -> str:
         (
             "reads from view / map",
             f"{r['reads_from_view']} / {r['reads_from_map']} (longest wait for the map {r['read_wait_ms_max']:.0f} ms; "
-            f"node.read_view_hold {r['read_view_hold']:g} s; node.query_threads {r['query_threads']})",
+            f"node.read_view_hold {r['read_view_hold']:g} s; node.query_threads {r['query_threads']}; "
+            f"GIL switch interval in the node {r['gil_switch_ms_node']:g} ms)",
         ),
         ("Gaussians / MB", f"{r['gaussians']} / {r['memory_mb']:.1f}"),
         ("queue", f"{r['queue_size']} ({r['queue_policy']})"),

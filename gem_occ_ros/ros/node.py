@@ -337,6 +337,7 @@ class GemOccNode(Node):
             "query_wait_ms_max": 1e3 * gate.max_wait_s,
             **{f"query_ms_mean.{k}": v for k, v in self.map_services.query_parts_mean().items()},
             **{f"query_ms_slowest.{k}": v for k, v in self.map_services.query_parts_slowest().items()},
+            "gil_switch_ms": 1e3 * sys.getswitchinterval(),
             **{f"gil_wait_ms.{k}": v for k, v in self._gil_probe.delays_ms().items()},
             **{f"publish_ms.{k}": v for k, v in self._publish_ms.items()},
         }
@@ -442,6 +443,8 @@ def main(args: list[str] | None = None) -> int:
     # collector's reach, they are not walked by a full collection, which holds the GIL (44 ms for the 136k objects
     # of a warmed-up mapper on this machine, during which no callback, no query and no Python of the worker runs).
     gc.freeze()
+    # Process-wide, so set here and not by the node: a library embedding GemOccNode keeps its own interval.
+    sys.setswitchinterval(node.config.node.gil_switch_interval)
     try:
         # spin_once with a timeout (not spin()): the main thread returns to Python often enough to see the flag.
         while not stop.is_set() and rclpy.ok():

@@ -19,7 +19,7 @@ def test_bench_node_short_run(tmp_path, capsys):
     out = tmp_path / "bench.json"
     config = reliable_config(tmp_path / "gem_occ.yaml")
     argv = ["bench", "node", "--seconds", "2", "--width", "160", "--height", "120", "--config", str(config)]
-    argv += ["--idle-queries", "5"]
+    argv += ["--idle-queries", "5", "--gil-switch-interval", "0.002"]
     assert main([*argv, "--json", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["published"] == 30, r
@@ -38,5 +38,7 @@ def test_bench_node_short_run(tmp_path, capsys):
     assert sum(slowest.values()) > 0 and r["handler_ms_p95_integrating"] > 0, r
     assert {"convert", "queued", "worker_off_cpu"} <= set(r["frame_ms"]), r
     assert r["reads_from_view"] + r["reads_from_map"] > 0, r
+    # The node process runs with the configured GIL switch interval (its /diagnostics says which).
+    assert r["gil_switch_ms_node"] == pytest.approx(2.0), r
     assert r["rclpy_ms"]["request_deserialize"] > 0, r
     assert "integrated" in capsys.readouterr().out
