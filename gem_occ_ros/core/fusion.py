@@ -72,8 +72,13 @@ def _match(
     r = math.sqrt(radius2) + 1e-9
     n_blocks = (m + _MATCH_BLOCK - 1) // _MATCH_BLOCK
     for b in nb.prange(n_blocks):
-        # Per candidate: centre, then its inverse covariance (read once per run, not once per evidence).
-        cand = np.empty((_RUN_CANDIDATES, 9), dtype=np.float64)
+        # Candidates field by field, one contiguous array each (centre gx, gy, gz, inverse covariance p0..p5,
+        # and dm, each one's d_M for the evidence at hand), gathered once per run, not once per evidence: a
+        # branch-free loop over such arrays vectorizes.
+        gx, gy, gz = np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES)
+        p0, p1, p2 = np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES)
+        p3, p4, p5 = np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES), np.empty(_RUN_CANDIDATES)
+        dm = np.empty(_RUN_CANDIDATES)
         cand_g = np.empty(_RUN_CANDIDATES, dtype=np.int64)
         slots = np.empty(27, dtype=np.int64)
         n_slots = 0
@@ -119,11 +124,15 @@ def _match(
                     px, py, pz = mu[g, 0], mu[g, 1], mu[g, 2]
                     if (px >= lx) & (px <= hx) & (py >= ly) & (py <= hy) & (pz >= lz) & (pz <= hz):
                         if n_c < _RUN_CANDIDATES:
-                            cand[n_c, 0] = px
-                            cand[n_c, 1] = py
-                            cand[n_c, 2] = pz
-                            for q in range(6):
-                                cand[n_c, 3 + q] = prec[g, q]
+                            gx[n_c] = px
+                            gy[n_c] = py
+                            gz[n_c] = pz
+                            p0[n_c] = prec[g, 0]
+                            p1[n_c] = prec[g, 1]
+                            p2[n_c] = prec[g, 2]
+                            p3[n_c] = prec[g, 3]
+                            p4[n_c] = prec[g, 4]
+                            p5[n_c] = prec[g, 5]
                             cand_g[n_c] = g
                         n_c += 1
                     g = nxt[g]
@@ -132,16 +141,18 @@ def _match(
                 best = -1
                 bestd = tau_m
                 if n_c <= _RUN_CANDIDATES:
+                    # d_M of every candidate (+inf outside the radius: it never wins), then the best of them.
                     for k in range(n_c):
-                        ex = x - cand[k, 0]
-                        ey = y - cand[k, 1]
-                        ez = z - cand[k, 2]
-                        if ex * ex + ey * ey + ez * ez <= radius2:
-                            g = cand_g[k]
-                            d = quad6(cand[k, 3:], ex, ey, ez)
-                            if _better(d, g, bestd, best):
-                                bestd = d
-                                best = g
+                        ex = x - gx[k]
+                        ey = y - gy[k]
+                        ez = z - gz[k]
+                        d = p0[k] * ex * ex + p3[k] * ey * ey + p5[k] * ez * ez
+                        d += 2.0 * (p1[k] * ex * ey + p2[k] * ex * ez + p4[k] * ey * ez)
+                        dm[k] = d if ex * ex + ey * ey + ez * ez <= radius2 else np.inf
+                    for k in range(n_c):
+                        if _better(dm[k], cand_g[k], bestd, best):
+                            bestd = dm[k]
+                            best = cand_g[k]
                 else:
                     for t in range(n_slots):
                         g = heads[slots[t]]
