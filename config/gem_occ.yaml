@@ -69,7 +69,7 @@ gem_occ:
       segment_period: 10           # observations between room re-segmentations
       segment_min_growth: 0.0      # ...only if the cache's free space grew by this share since the last (0 = always)
       segment_lag: 5               # observations from reading the map for a re-segmentation to applying it
-      segment_thread: true         # compute it on a worker thread meanwhile (false = on the period observation)
+      worker_thread: true          # compute re-segmentations and leaving submaps' compaction on worker threads
       segment_voxel: 0.2           # m: segmentation grid voxel (multiple of mapper.free_voxel)
       door_width: 1.1              # m: openings narrower than this separate rooms
       min_room_area: 1.0           # m^2: smaller room cores are absorbed

@@ -15,8 +15,9 @@ the HierarchicalMemory. Reported per run:
   whole building at the evaluation voxel, hierarchical (streamed submap by submap) vs flat;
 - IoU / mIoU of both on the GT grid, over voxels either map observed, and over the voxels the sequence's
   depth observed (``*_seen``: one mask for both, independent of the maps);
-- integrate ms per observation, mean, median and p95, of both; with ``--plot``, a figure of ms per
-  observation against observations (running median) for every building, both memories;
+- integrate ms per observation, mean, median and p95, of both (flat timed once the hierarchy's worker
+  threads are idle; their CPU ms per observation in ``worker_cpu_ms_per_obs_hier``); with ``--plot``, a
+  figure of ms per observation against observations (running median) for every building, both memories;
 - level of detail (``lod_*``, hierarchical only): the whole building at ``hierarchy.lod_voxel`` read from
   the summaries of inactive submaps (the first query, which recomputes the summaries gone stale, and the
   best of 2 after it), exact at that resolution, and exact at 0.05 m (best of 2 each), and
@@ -188,6 +189,7 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
                  pano_size: int, voxel: float, local_queries: int, config: MapperConfig) -> dict[str, Any]:  # fmt: skip
     """Map one simulated building with both memories; returns the row of the table."""
     from gem_occ_ros.data.metrics import observed_mask, occupancy_metrics
+    from gem_occ_ros.hierarchy import deferred
     from gem_occ_ros.hierarchy.memory import HierarchicalMemory
     from gem_occ_ros.mapper import Mapper
 
@@ -207,7 +209,11 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
     if not isinstance(hier.memory, HierarchicalMemory):
         raise InputError("bench building: the configuration's hierarchy is disabled (hierarchy.enabled: false)")
     f_ms, h_ms = [], []
+    worker0 = sum(deferred.worker_cpu_ms().values())
     for group in evs:
+        # The hierarchy's workers finish what they were given between its observations first: flat is
+        # timed on cores they do not share (in a live node they run while it waits for the next frame).
+        deferred.wait_idle()
         t = time.perf_counter()
         flat.integrate_evidence(group)
         f_ms.append(1e3 * (time.perf_counter() - t))
@@ -292,6 +298,7 @@ def run_building(scene: Scene, seed: int, *, label: str, pano: bool, frames: int
         "integrate_p95_ms_hier": round(float(np.percentile(h_ms, 95)), 1),
         "integrate_median_ms_flat": round(float(np.median(f_ms)), 1),
         "integrate_median_ms_hier": round(float(np.median(h_ms)), 1),
+        "worker_cpu_ms_per_obs_hier": round((sum(deferred.worker_cpu_ms().values()) - worker0) / max(len(evs), 1), 2),
         "integrate_ms_series_flat": [round(v, 2) for v in f_ms],
         "integrate_ms_series_hier": [round(v, 2) for v in h_ms],
         "sim_s": round(t_sim, 1),

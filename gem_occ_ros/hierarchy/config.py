@@ -38,11 +38,11 @@ class HierarchyConfig(ConfigSection):
         min=0,
         max=10000,
     )
-    segment_thread: bool = param(
+    worker_thread: bool = param(
         True,
-        "Compute a re-segmentation on a worker thread while the next observations integrate (the same map "
-        "as computing it on the period observation: input and point of application are fixed); false = on "
-        "the period observation",
+        "Compute re-segmentations, and the merge / prune and encoding of submaps leaving the cache, on worker "
+        "threads while the next observations integrate (the same map as computing them on the spot: inputs "
+        "and points of use are fixed, see docs/hierarchy.md); false = on the integrating thread",
     )
     segment_voxel: float = param(
         0.2,

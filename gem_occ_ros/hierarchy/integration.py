@@ -30,9 +30,24 @@ from gem_occ_ros.core.steps import (
 from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactGaussians
-from gem_occ_ros.hierarchy.deferred import PendingSegmentation
-from gem_occ_ros.hierarchy.paging import activate, deactivate, enforce_budget, expired, file_free, note_visit
-from gem_occ_ros.hierarchy.resegment import apply_segmentation, explored_more, resegment, segment_from, segment_input
+from gem_occ_ros.hierarchy.deferred import Deferred, PendingSegmentation
+from gem_occ_ros.hierarchy.paging import (
+    activate,
+    enforce_budget,
+    expired,
+    file_free,
+    finish_leaving,
+    note_visit,
+    start_leaving,
+)
+from gem_occ_ros.hierarchy.resegment import (
+    apply_segmentation,
+    explored_more,
+    finish_reassign,
+    resegment,
+    segment_from,
+    segment_input,
+)
 from gem_occ_ros.hierarchy.state import HierarchyState
 from gem_occ_ros.hierarchy.topology import track_camera
 from gem_occ_ros.types import LocalEvidence
@@ -49,11 +64,21 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
     cfg = s.cfg
     st = IntegrateStats()
     ms = st.ms
+    t = time.perf_counter()
+    # Submaps chosen to leave on the previous observation leave now; their compaction runs on the worker
+    # while this observation is lifted and fused (none of that reads them).
+    left = bool(s.leave_next)
+    if left:
+        start_leaving(s, s.leave_next, background=s.hcfg.worker_thread)
+        s.leave_next = ()
+    ms["hierarchy"] = _lap(t)
     obs = lift_observation(evidences, cfg, st)
 
     t = time.perf_counter()
     stamp_ns = round(obs.stamp * NS_PER_S)
     hit, glimpsed = touched(s, evidences, obs.batches)
+    if s.leaving is not None and s.leaving.ids & (hit | glimpsed):
+        finish_leaving(s, file=False)  # the frame's evidence falls in one: it is needed as stored now
     paged_in = False
     for sid in hit:
         sm = s.submaps.get(sid)
@@ -94,63 +119,81 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
             ms["match_fuse"] = ms.get("match_fuse", 0.0) + _lap(t)
         obs = dataclasses.replace(obs, batch=obs.batch.subset(~np.isin(own, glimpses)))
     fuse_observation(s.cache, obs, cfg, st)
+    t = time.perf_counter()
+    finish_leaving(s, file=False)
+    ms["hierarchy"] += _lap(t)
 
     s.frames += 1
     t = time.perf_counter()
-    if cfg.maintenance_period and s.frames % cfg.maintenance_period == 0:
-        # The flat store visits maintenance_budget of all Gaussians per call; the cache holds a share of
-        # them, so it gets that share of the budget: each Gaussian is maintained as often as in flat mode.
-        total = max(s.num_gaussians, 1)
-        budget = max(1, round(cfg.maintenance_budget * s.cache.n / total))
-        mst = maintain(s.cache, cfg, cursor=s.cursor, budget=budget)
-        s.cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
-    ms["maintenance"] = _lap(t)
-
-    t = time.perf_counter()
-    # Bounded work per frame: a re-segmentation reads the map on a period observation and is applied on a
-    # later one (computed meanwhile on the worker thread, or on the period observation itself); a submap
-    # leaves the cache on an observation that pages none in and applies or computes no segmentation, and
-    # its free voxels are filed on a later one that does none of these.
-    busy = _resegment_step(s, paged_in)
+    _hierarchy_step(s, st, costly=paged_in or left)
     track_camera(s, np.asarray(evidences[0].T_world_cam, float)[:3, 3])
     leaving = expired(s)
-    if not busy and not paged_in and leaving:
-        # At most ``deactivate_per_frame`` submaps leave per observation (the longest untouched first); the
-        # others wait in the cache.
+    waiting = s.reassign_due or s.maintain_due >= 0 or (s.pending is not None and s.frames >= s.pending.apply_at)
+    if leaving and not waiting and (s.frames + 1) % s.hcfg.segment_period != 0:
+        # At most ``deactivate_per_frame`` submaps leave (the longest untouched first), at the start of the
+        # next observation (not a period one); the others wait in the cache.
         k = s.hcfg.deactivate_per_frame
-        deactivate(s, *(leaving[:k] if k > 0 else leaving), file=False)
-    elif s.unfiled and not busy and not paged_in:
-        file_free(s)
+        s.leave_next = tuple(leaving[:k] if k > 0 else leaving)
     enforce_budget(s)
     lod.after_observation(s)
-    ms["hierarchy"] = _lap(t)
+    ms["hierarchy"] += _lap(t)
     ms["total"] = sum(ms.values())
     st.num_gaussians = s.num_gaussians
     return st
 
 
-def _resegment_step(s: HierarchyState, paged_in: bool) -> bool:
-    """Apply a pending re-segmentation that is due (from its observation on, the first that paged no submap
-    in, at the latest on the next period observation), take a new one on a period observation; whether
-    this observation applied or computed one."""
-    h = s.hcfg
-    period = s.frames % h.segment_period == 0
-    busy = False
-    if s.pending is not None and ((s.frames >= s.pending.apply_at and not paged_in) or period):
-        apply_segmentation(s, s.pending.result())
-        s.pending = None
-        busy = True
+def _hierarchy_step(s: HierarchyState, st: IntegrateStats, *, costly: bool) -> None:
+    """The hierarchy's work on an observation, at most one costly step each (``costly``: paging did one).
+
+    A period observation reads the map for a re-segmentation (computed on the worker, or here); cache
+    maintenance becomes due every ``mapper.maintenance_period`` observations. On an observation with nothing
+    costly yet, one of: apply a pending segmentation due (``segment_lag`` observations after it was read),
+    move the Gaussians the last one re-assigned, the due maintenance, file free voxels of submaps that left.
+    What cannot wait runs anyway: a segmentation still pending on the next period observation, a
+    maintenance still due when the next one is.
+    """
+    h, mp = s.hcfg, s.cfg.maintenance_period
+    if mp and s.frames % mp == 0:
+        if s.maintain_due >= 0:
+            _maintain(s, st)
+        s.maintain_due = s.frames
     if s.frames == 1:
         resegment(s)
-        return True
+        return
+    period = s.frames % h.segment_period == 0
+    if s.pending is not None and period:
+        apply_segmentation(s, s.pending.result(), defer_reassign=True)
+        s.pending = None
+        costly = True
     if period and explored_more(s):
         compute = functools.partial(segment_from, segment_input(s))
         if h.segment_lag == 0:
             apply_segmentation(s, compute())
-            return True
-        s.pending = PendingSegmentation(compute, apply_at=s.frames + h.segment_lag, background=h.segment_thread)
-        busy = busy or not h.segment_thread
-    return busy
+        else:
+            job = Deferred(compute, pool="segment", background=h.worker_thread)
+            s.pending = PendingSegmentation(job, apply_at=s.frames + h.segment_lag)
+        costly = True
+    if costly:
+        return
+    if s.pending is not None and s.frames >= s.pending.apply_at:
+        apply_segmentation(s, s.pending.result(), defer_reassign=True)
+        s.pending = None
+    elif s.reassign_due:
+        finish_reassign(s)
+    elif s.maintain_due >= 0:
+        _maintain(s, st)
+    elif s.unfiled:
+        file_free(s)
+
+
+def _maintain(s: HierarchyState, st: IntegrateStats) -> None:
+    # The flat store visits maintenance_budget of all Gaussians per call; the cache holds a share of them, so
+    # it gets that share of the budget: each Gaussian is maintained as often as in flat mode.
+    s.maintain_due = -1
+    total = max(s.num_gaussians, 1)
+    budget = max(1, round(s.cfg.maintenance_budget * s.cache.n / total))
+    mst = maintain(s.cache, s.cfg, cursor=s.cursor, budget=budget)
+    s.cursor, st.merged, st.pruned = mst.cursor, mst.merged, mst.pruned
 
 
 def touched(

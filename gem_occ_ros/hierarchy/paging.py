@@ -9,7 +9,9 @@ coarsened.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,18 +22,22 @@ from gem_occ_ros.core.spatial_hash import key_bounds
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
-from gem_occ_ros.hierarchy.state import HierarchyState
+from gem_occ_ros.hierarchy.deferred import Compacted, Deferred, Leaving
+from gem_occ_ros.hierarchy.state import HierarchyState, wall_set
 from gem_occ_ros.hierarchy.submap import Submap
 
 __all__ = [
     "activate",
     "compact_config",
+    "compact_leaving",
     "deactivate",
     "enforce_budget",
     "expired",
     "file_free",
+    "finish_leaving",
     "note_visit",
     "put_inactive",
+    "start_leaving",
     "store_inactive",
 ]
 
@@ -82,28 +88,70 @@ def deactivate(s: HierarchyState, *ids: int, file: bool = True) -> None:
     ``file``: file the active free voxels of inactive submaps now (:func:`file_free`); False leaves them
     in the active free cache (where queries and segmentations read them as well) and sets ``s.unfiled``.
     """
+    start_leaving(s, ids, background=False)
+    finish_leaving(s, file=file)
+
+
+def start_leaving(s: HierarchyState, ids: Sequence[int], *, background: bool) -> None:
+    """Take submaps ``ids`` out of the cache and start their compaction (on the worker thread when
+    ``background``); :func:`finish_leaving` stores them. Nothing else may read them in between."""
+    finish_leaving(s, file=False)
     ids = tuple(i for i in ids if i in s.submaps and s.submaps[i].active)
     if not ids:
         return
     own = s.owner(s.cache.mu) if s.cache.n else np.zeros(0, np.int32)
+    jobs = []
     for sid in ids:
-        sub = s.cache.subset(own == sid)
         sm = s.submaps[sid]
-        if s.hcfg.compact_on_deactivate and sub.n:
-            # Only what changed since the submap's last compaction is visited: a room left and re-entered
-            # again and again is not merged over and over (each full pass coarsens it a bit more).
-            changed = np.flatnonzero(sub.stamp > sm.compacted_stamp)
-            maintain(sub, compact_config(s), visit=changed)
-        if sub.n:
-            sm.compacted_stamp = max(sm.compacted_stamp, float(sub.stamp.max()))
-        store_inactive(s, sm, sub)
-        sm.left_at = s.frames
-        s.events.append(("deactivate", sid, ()))
+        job = functools.partial(
+            compact_leaving, s.cache.subset(own == sid), compact_config(s) if s.hcfg.compact_on_deactivate else None,
+            stamp=sm.compacted_stamp, lo=sm.lo.copy(), hi=sm.hi.copy(), floor_z=sm.floor_z, cutoff=s.cfg.query_cutoff,
+            float16=s.hcfg.float16, wall_min_logodds=s.hcfg.wall_min_logodds, voxel=s.free.voxel,
+        )  # fmt: skip
+        jobs.append((sid, Deferred(job, pool="compact", background=background)))
     s.cache.remove(np.isin(own, ids))
+    s.leaving = Leaving(jobs, s.frames)
+
+
+def finish_leaving(s: HierarchyState, *, file: bool) -> None:
+    """Store the submaps :func:`start_leaving` took out of the cache (waits for their compaction); ``file``
+    as in :func:`deactivate`."""
+    if s.leaving is None:
+        return
+    leaving, s.leaving = s.leaving, None
+    for sid, job in leaving.jobs:
+        c = job.result()
+        sm = s.submaps[sid]
+        sm.lo, sm.hi, sm.compacted_stamp = c.lo, c.hi, c.compacted_stamp
+        put_inactive(s, sm, c.gaussians, None, changed=None, wall_ijk=c.wall_ijk)
+        sm.left_at = leaving.left_at
+        s.events.append(("deactivate", sid, ()))
     if file:
         file_free(s)
     else:
         s.unfiled = True
+
+
+def compact_leaving(
+    sub: GaussianStore, ccfg: CoreConfig | None, *, stamp: float, lo: np.ndarray, hi: np.ndarray, floor_z: float,
+    cutoff: float, float16: bool, wall_min_logodds: float, voxel: float,
+) -> Compacted:  # fmt: skip
+    """A leaving submap's Gaussians ``sub`` (its own copy) as stored: merged / pruned by ``ccfg`` (None: not)
+    where they changed since ``stamp``, encoded on the anchor of its bounds ``lo``, ``hi`` (grown by
+    theirs) at ``floor_z``; reads nothing else (safe on another thread)."""
+    if ccfg is not None and sub.n:
+        # Only what changed since the submap's last compaction is visited: a room left and re-entered
+        # again and again is not merged over and over (each full pass coarsens it a bit more).
+        maintain(sub, ccfg, visit=np.flatnonzero(sub.stamp > stamp))
+    if sub.n:
+        stamp = max(stamp, float(sub.stamp.max()))
+    b = sub.bounds(sigmas=cutoff)
+    if b is not None:
+        lo, hi = np.minimum(lo, b[0]), np.maximum(hi, b[1])
+    anchor = 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
+    anchor[2] = floor_z  # Submap.anchor_point
+    g = CompactGaussians.from_store(sub, anchor=anchor, float16=float16)
+    return Compacted(g, lo, hi, stamp, wall_set(sub.mu, sub.logodds, wall_min_logodds, voxel))
 
 
 def file_free(s: HierarchyState) -> None:

@@ -70,6 +70,8 @@ def dump(s: HierarchyState) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "seg_voxel": s.seg.voxel if s.seg is not None else s.free.voxel,
         "frames": s.frames, "current": s.current, "cursor": s.cursor, "next_id": s.next_id,
         "recheck": sorted(s.recheck), "unfiled": s.unfiled,
+        "leave_next": list(s.leave_next), "reassign_due": s.reassign_due,
+        "maintain_due": s.maintain_due,
     }  # fmt: skip
     return header, arrays
 
@@ -136,6 +138,10 @@ def restore(s: HierarchyState, header: dict[str, Any], arrays: dict[str, np.ndar
         recheck = header.get("recheck", [i for i, sm in s.submaps.items() if not sm.active])
         s.recheck = {int(i) for i in recheck}
         s.unfiled = bool(header.get("unfiled", False))
+        s.leave_next = tuple(int(i) for i in header.get("leave_next", []))
+        # Where ownership changed is not kept: the re-assignment checks every submap (the same map).
+        s.reassign_due = bool(header.get("reassign_due", False))
+        s.maintain_due = int(header.get("maintain_due", -1))
     except (KeyError, TypeError, ValueError) as exc:
         raise MapFormatError(f"hierarchy state is incomplete or malformed: {exc}") from exc
     # Maps written without summaries (or with another lod_voxel) get them now.

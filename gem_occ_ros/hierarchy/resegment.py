@@ -23,7 +23,7 @@ from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.paging import activate, compact_config, put_inactive, store_inactive
 from gem_occ_ros.hierarchy.seg_grid import index_bounds
 from gem_occ_ros.hierarchy.segmentation import Segmentation, SegmentInfo, segment_rooms
-from gem_occ_ros.hierarchy.state import HierarchyState
+from gem_occ_ros.hierarchy.state import HierarchyState, OwnerChanges
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.hierarchy.topology import update_edges, update_levels
 
@@ -33,6 +33,7 @@ __all__ = [
     "apply_segmentation",
     "explored_more",
     "file_into",
+    "finish_reassign",
     "match_ids",
     "merge_submap",
     "move_out",
@@ -64,7 +65,8 @@ class SegmentInput:
     which are replaced, never changed in place) references.
 
     Attributes:
-        cache_free: (F, 3) int64 indices of the active free cache's voxels with enough rays.
+        cache_keys: Packed keys of the active free cache's voxels.
+        cache_counts: Their ray counts.
         submap_free: The free sets of the submaps that have one.
         walls: Wall voxel indices of the cache (one per wall Gaussian) and of each inactive submap.
         min_count: Rays a free voxel needs (``mapper.free_min_count``).
@@ -72,7 +74,8 @@ class SegmentInput:
         hcfg: The ``hierarchy`` section.
     """
 
-    cache_free: np.ndarray
+    cache_keys: np.ndarray
+    cache_counts: np.ndarray
     submap_free: tuple[CompactFree, ...]
     walls: tuple[np.ndarray, ...]
     min_count: int
@@ -96,7 +99,7 @@ def segment_input(s: HierarchyState) -> SegmentInput:
     walls = [s.wall_ijk(s.cache.mu, s.cache.logodds, unique=False)]
     walls += [sm.wall_ijk for sm in s.submaps.values() if not sm.active]
     return SegmentInput(
-        cache_free=unpack_keys(fa["keys"][fa["counts"] >= mc]),
+        cache_keys=fa["keys"], cache_counts=fa["counts"],
         submap_free=tuple(sm.free for sm in s.submaps.values() if sm.free is not None),
         walls=tuple(walls), min_count=mc, voxel=s.free.voxel, hcfg=s.hcfg,
     )  # fmt: skip
@@ -105,7 +108,8 @@ def segment_input(s: HierarchyState) -> SegmentInput:
 def segment_from(inp: SegmentInput) -> Segmentation | None:
     """The room segmentation of ``inp`` (reads nothing else: safe on another thread)."""
     h = inp.hcfg
-    free_ijk = np.concatenate([inp.cache_free] + [f.ijk(inp.min_count) for f in inp.submap_free])
+    cache_free = unpack_keys(inp.cache_keys[inp.cache_counts >= inp.min_count])
+    free_ijk = np.concatenate([cache_free] + [f.ijk(inp.min_count) for f in inp.submap_free])
     wall_ijk = np.concatenate([w.astype(np.int64) for w in inp.walls])
     voxel = inp.voxel
     f = max(1, round(h.segment_voxel / voxel))
@@ -126,10 +130,16 @@ def segment_from(inp: SegmentInput) -> Segmentation | None:
     )  # fmt: skip
 
 
-def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
-    """Second half of :func:`resegment`: match ids, move Gaussians, update edges and levels."""
+def apply_segmentation(s: HierarchyState, seg: Segmentation | None, *, defer_reassign: bool = False) -> None:
+    """Second half of :func:`resegment`: match ids, move Gaussians, update edges and levels.
+
+    ``defer_reassign``: leave moving the Gaussians (:func:`reassign`) to :func:`finish_reassign`, on a later
+    observation; until then some stay where the previous segmentation put them (queries read every submap
+    near a point, so they answer alike).
+    """
     if seg is None:
         return
+    finish_reassign(s)
     ijk, labels = seg.open_voxels()
     keys = pack_keys(ijk)
     old_seg, old_ids = s.seg, s.seg_ids
@@ -146,9 +156,19 @@ def apply_segmentation(s: HierarchyState, seg: Segmentation | None) -> None:
     s.region_keys = keys[order]
     s.region_ids = label_to_id[labels[order]].astype(np.int32)
     _update_submaps(s, seg, label_to_id)
-    reassign(s, changed=owner_changes(old_seg, old_ids, seg, label_to_id))
+    s.reassign_due = True
+    s.owner_changed = owner_changes(old_seg, old_ids, seg, label_to_id)
+    if not defer_reassign:
+        finish_reassign(s)
     update_edges(s, seg, label_to_id)
     update_levels(s)
+
+
+def finish_reassign(s: HierarchyState) -> None:
+    """The :func:`reassign` an applied segmentation left for later, if any."""
+    if s.reassign_due:
+        changed, s.owner_changed, s.reassign_due = s.owner_changed, None, False
+        reassign(s, changed=changed)
 
 
 def match_ids(s: HierarchyState, keys: np.ndarray, labels: np.ndarray, seg: Segmentation) -> np.ndarray:
@@ -226,26 +246,6 @@ def _update_submaps(s: HierarchyState, seg: Segmentation, label_to_id: np.ndarra
         else:
             sm.lo = np.minimum(sm.lo, info.lo)
             sm.hi = np.maximum(sm.hi, info.hi)
-
-
-class OwnerChanges:
-    """Where the owning submap of the segmentation grid changed between two segmentations (on the new
-    grid's voxels, which cover the old grid's: ``owner_changes``)."""
-
-    def __init__(self, seg: Segmentation, diff: np.ndarray) -> None:
-        self.seg = seg
-        self.diff = diff
-
-    def meets(self, lo: np.ndarray, hi: np.ndarray) -> bool:
-        """Whether a point in the box [lo, hi] (m) may have another owner than before."""
-        inv = 1.0 / self.seg.voxel
-        a = np.floor(np.asarray(lo, np.float64) * inv).astype(np.int64) - self.seg.origin - 1
-        b = np.floor(np.asarray(hi, np.float64) * inv).astype(np.int64) - self.seg.origin + 2
-        # Outside the new grid (which covers the old one) a point has no owner in either.
-        a, b = np.maximum(a, 0), np.minimum(b, self.diff.shape)
-        if np.any(b <= a):
-            return False
-        return bool(self.diff[a[0] : b[0], a[1] : b[1], a[2] : b[2]].any())
 
 
 def owner_changes(

@@ -31,17 +31,48 @@ from gem_occ_ros.core.spatial_hash import key_bounds, pack_keys, unpack_keys
 from gem_occ_ros.core.store import GaussianStore
 from gem_occ_ros.hierarchy.compact import CompactGaussians
 from gem_occ_ros.hierarchy.config import HierarchyConfig
-from gem_occ_ros.hierarchy.deferred import PendingSegmentation
+from gem_occ_ros.hierarchy.deferred import Leaving, PendingSegmentation
 from gem_occ_ros.hierarchy.graph import GraphEdge
 from gem_occ_ros.hierarchy.seg_grid import wall_voxels
 from gem_occ_ros.hierarchy.segmentation import Segmentation
 from gem_occ_ros.hierarchy.submap import Submap
 from gem_occ_ros.hierarchy.summary import LodShelf
 
-__all__ = ["Event", "HierarchyState"]
+__all__ = ["Event", "HierarchyState", "OwnerChanges", "wall_set"]
 
 Event = tuple[str, int, tuple[int, ...]]
 """(kind, submap id, other submap ids): ``deactivate``, ``offload``, ``coarsen``, ``split``, ``merge``."""
+
+
+def wall_set(mu: np.ndarray, logodds: np.ndarray, threshold: float, voxel: float) -> np.ndarray:
+    """Distinct int32 indices (W, 3) of the voxels of edge ``voxel`` holding a centre whose log-odds exceed
+    ``threshold`` (``HierarchyState.wall_ijk``)."""
+    sel = logodds > threshold
+    if not sel.any():
+        return np.zeros((0, 3), np.int32)
+    ijk = np.floor(mu[sel].astype(np.float64) / voxel).astype(np.int64)
+    # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
+    return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
+
+
+class OwnerChanges:
+    """Where the owning submap of the segmentation grid changed between two segmentations (on the new
+    grid's voxels, which cover the old grid's: ``owner_changes``)."""
+
+    def __init__(self, seg: Segmentation, diff: np.ndarray) -> None:
+        self.seg = seg
+        self.diff = diff
+
+    def meets(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether a point in the box [lo, hi] (m) may have another owner than before."""
+        inv = 1.0 / self.seg.voxel
+        a = np.floor(np.asarray(lo, np.float64) * inv).astype(np.int64) - self.seg.origin - 1
+        b = np.floor(np.asarray(hi, np.float64) * inv).astype(np.int64) - self.seg.origin + 2
+        # Outside the new grid (which covers the old one) a point has no owner in either.
+        a, b = np.maximum(a, 0), np.minimum(b, self.diff.shape)
+        if np.any(b <= a):
+            return False
+        return bool(self.diff[a[0] : b[0], a[1] : b[1], a[2] : b[2]].any())
 
 
 @dataclass
@@ -73,6 +104,12 @@ class HierarchyState:
         offload_tmp: Temporary folder for offloaded submaps when ``hierarchy.offload_dir`` is empty.
         lod_ms: Wall time (ms) spent refreshing level-of-detail summaries so far.
         lod_shelf: Summaries computed by this memory or its copies (shared with them).
+        reassign_due: An applied segmentation's re-assignment of Gaussians is still to run
+            (``resegment.finish_reassign``).
+        owner_changed: Where that segmentation changed ownership (None: unknown, check every submap).
+        maintain_due: Observation count since which a maintenance of the cache is due (-1: none).
+        leave_next: Submaps that leave the cache at the start of the next observation.
+        leaving: Submaps out of the cache whose compaction is under way (``paging.start_leaving``).
         unfiled: Free voxels of submaps that left the cache may still be in the active free cache (filed on
             a later observation, ``paging.file_free``).
         recheck: Inactive submaps whose Gaussians changed since the last re-segmentation checked them
@@ -106,6 +143,11 @@ class HierarchyState:
     lod_shelf: LodShelf = field(default_factory=LodShelf)
     recheck: set[int] = field(default_factory=set)
     unfiled: bool = False
+    reassign_due: bool = False
+    owner_changed: OwnerChanges | None = None
+    maintain_due: int = -1
+    leave_next: tuple[int, ...] = ()
+    leaving: Leaving | None = None
 
     @classmethod
     def empty(cls, cfg: CoreConfig, hcfg: HierarchyConfig) -> HierarchyState:
@@ -151,12 +193,7 @@ class HierarchyState:
         ``unique`` False, one row per such Gaussian, int64)."""
         if not unique:
             return wall_voxels(mu, logodds, self.hcfg.wall_min_logodds, self.free.voxel)
-        sel = logodds > self.hcfg.wall_min_logodds
-        if not sel.any():
-            return np.zeros((0, 3), np.int32)
-        ijk = np.floor(mu[sel].astype(np.float64) / self.free.voxel).astype(np.int64)
-        # Unique on packed 1-D keys: far cheaper than np.unique(axis=0).
-        return unpack_keys(np.unique(pack_keys(ijk))).astype(np.int32)
+        return wall_set(mu, logodds, self.hcfg.wall_min_logodds, self.free.voxel)
 
     def reset_free_bounds(self, ijk: np.ndarray) -> None:
         """Bounds of the active free cache from its voxel indices (M, 3), or their packed keys (M,)."""
