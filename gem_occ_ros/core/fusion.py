@@ -2,7 +2,7 @@
 
 1. Match: each evidence i keeps the memory Gaussians within ``match_radius`` of it and takes the one with
    the smallest d_M = d^T Sigma_j^-1 d, if d_M < tau_m (ties to the lower index). Candidates are found per
-   run of neighbouring evidences (consecutive pixels whose bounding box stays within hash_cell - 2 radius):
+   run of neighbouring evidences (consecutive pixels whose bounding box stays within hash_cell - radius):
    the Gaussians of the run's box widened by the radius are gathered from the hash once, so each evidence
    tests a few nearby Gaussians instead of whole 0.1 m cells. Matching sees the memory as it was before
    this observation.
@@ -329,8 +329,10 @@ def match_evidence(store: GaussianStore, batch: EvidenceBatch, cfg: CoreConfig) 
     if len(batch) == 0 or store.n == 0:
         return np.full(len(batch), -1, dtype=np.int64)
     _, nxt, keys, heads = store.hash_arrays
-    # A run's box, widened by the radius on both sides, then spans at most 2 hash cells per axis.
-    run_extent = max(store.cell_size - 2.0 * cfg.match_radius, 0.0)
+    # A run's box, widened by the radius on both sides, then spans at most 3 hash cells per axis (the 27 slots
+    # of a run; radius <= hash_cell / 2). Longer runs share one gather among more evidences but give each
+    # more candidates; the room's frames match fastest near this extent (0.06-0.08 m at 0.1 m cells).
+    run_extent = max(store.cell_size - cfg.match_radius, 0.0)
     return _match(
         batch.mu, store.mu, store.prec, keys, heads, nxt, store.inv_cell, cfg.match_radius**2, float(cfg.tau_m),
         run_extent,
