@@ -87,8 +87,8 @@ class HierarchyConfig(ConfigSection):
     )
     deactivate_per_frame: int = param(
         1,
-        "At most this many expired submaps leave the cache per observation, none on a re-segmentation "
-        "observation (bounds the per-frame work); 0 = all at once",
+        "At most this many expired submaps leave the cache at a time, at the start of an observation after "
+        "one with no other costly step (bounds the per-frame work, docs/hierarchy.md); 0 = all at once",
         min=0,
         max=100000,
     )

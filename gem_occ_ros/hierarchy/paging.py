@@ -19,7 +19,7 @@ import numpy as np
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.maintenance import maintain
 from gem_occ_ros.core.spatial_hash import key_bounds
-from gem_occ_ros.core.store import GaussianStore
+from gem_occ_ros.core.store import FIELDS, GaussianStore
 from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.deferred import Compacted, Deferred, Leaving
@@ -100,16 +100,20 @@ def start_leaving(s: HierarchyState, ids: Sequence[int], *, background: bool) ->
     if not ids:
         return
     own = s.owner(s.cache.mu) if s.cache.n else np.zeros(0, np.int32)
-    jobs = []
+    jobs, gone = [], []
     for sid in ids:
         sm = s.submaps[sid]
+        gone.append(np.flatnonzero(own == sid))
+        # Copies of its rows: the worker builds their store (hash and all) from them.
+        rows = {k: getattr(s.cache, k)[gone[-1]] for k in FIELDS}
         job = functools.partial(
-            compact_leaving, s.cache.subset(own == sid), compact_config(s) if s.hcfg.compact_on_deactivate else None,
+            compact_leaving, rows, compact_config(s) if s.hcfg.compact_on_deactivate else None,
+            cell_size=s.cfg.hash_cell,
             stamp=sm.compacted_stamp, lo=sm.lo.copy(), hi=sm.hi.copy(), floor_z=sm.floor_z, cutoff=s.cfg.query_cutoff,
             float16=s.hcfg.float16, wall_min_logodds=s.hcfg.wall_min_logodds, voxel=s.free.voxel,
         )  # fmt: skip
         jobs.append((sid, Deferred(job, pool="compact", background=background)))
-    s.cache.remove(np.isin(own, ids))
+    s.cache.remove(np.concatenate(gone))
     s.leaving = Leaving(jobs, s.frames)
 
 
@@ -133,12 +137,13 @@ def finish_leaving(s: HierarchyState, *, file: bool) -> None:
 
 
 def compact_leaving(
-    sub: GaussianStore, ccfg: CoreConfig | None, *, stamp: float, lo: np.ndarray, hi: np.ndarray, floor_z: float,
-    cutoff: float, float16: bool, wall_min_logodds: float, voxel: float,
+    rows: dict[str, np.ndarray], ccfg: CoreConfig | None, *, cell_size: float, stamp: float, lo: np.ndarray,
+    hi: np.ndarray, floor_z: float, cutoff: float, float16: bool, wall_min_logodds: float, voxel: float,
 ) -> Compacted:  # fmt: skip
-    """A leaving submap's Gaussians ``sub`` (its own copy) as stored: merged / pruned by ``ccfg`` (None: not)
-    where they changed since ``stamp``, encoded on the anchor of its bounds ``lo``, ``hi`` (grown by
-    theirs) at ``floor_z``; reads nothing else (safe on another thread)."""
+    """A leaving submap's Gaussians (``rows``: copies of their fields) as stored: merged / pruned by ``ccfg``
+    (None: not) where they changed since ``stamp``, encoded on the anchor of its bounds ``lo``, ``hi``
+    (grown by theirs) at ``floor_z``; reads nothing else (safe on another thread)."""
+    sub = GaussianStore.from_arrays(rows, cell_size=cell_size)
     if ccfg is not None and sub.n:
         # Only what changed since the submap's last compaction is visited: a room left and re-entered
         # again and again is not merged over and over (each full pass coarsens it a bit more).
