@@ -51,7 +51,7 @@ class FuseStats:
     inserted: int = 0
 
 
-_MATCH_BLOCK = 256  # evidences per parallel task; neighbouring pixels mostly search the same hash cells
+_MATCH_BLOCK = 1024  # evidences per parallel task (a run ends at a task's end: fewer, longer tasks cut fewer runs)
 _RUN_CANDIDATES = 512  # candidates one run keeps in its buffer; a run with more reads them from the lists
 
 
