@@ -113,7 +113,10 @@ def start_leaving(s: HierarchyState, ids: Sequence[int], *, background: bool) ->
             float16=s.hcfg.float16, wall_min_logodds=s.hcfg.wall_min_logodds, voxel=s.free.voxel,
         )  # fmt: skip
         jobs.append((sid, Deferred(job, pool="compact", background=background)))
-    s.cache.remove(np.concatenate(gone))
+    out = np.zeros(s.cache.n, dtype=bool)  # a mask: indices would be sorted and de-duplicated first
+    for rows_out in gone:
+        out[rows_out] = True
+    s.cache.remove(out)
     s.leaving = Leaving(jobs, s.frames)
 
 
