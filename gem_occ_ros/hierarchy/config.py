@@ -87,8 +87,9 @@ class HierarchyConfig(ConfigSection):
     )
     deactivate_per_frame: int = param(
         1,
-        "At most this many expired submaps leave the cache at a time, at the start of an observation after "
-        "one with no other costly step (bounds the per-frame work, docs/hierarchy.md); 0 = all at once",
+        "At most this many expired submaps leave the cache at a time, at the start of the next observation "
+        "once no other step of the hierarchy is waiting (bounds the per-frame work, docs/hierarchy.md); "
+        "0 = all at once",
         min=0,
         max=100000,
     )
