@@ -129,6 +129,11 @@ def integrate(s: HierarchyState, evidences: list[LocalEvidence]) -> IntegrateSta
     track_camera(s, np.asarray(evidences[0].T_world_cam, float)[:3, 3])
     leaving = expired(s)
     waiting = s.reassign_due or s.maintain_due >= 0 or (s.pending is not None and s.frames >= s.pending.apply_at)
+    if leaving and waiting:
+        # Steps waiting put a leave off, up to twice the time the submap lingers: the cache stays bounded
+        # whatever the periods.
+        first = s.submaps[leaving[0]]
+        waiting = s.frames - first.last_touch <= 2 * (first.linger or s.hcfg.deactivate_after)
     if leaving and not waiting and (s.frames + 1) % s.hcfg.segment_period != 0:
         # At most ``deactivate_per_frame`` submaps leave (the longest untouched first), at the start of the
         # next observation (not a period one); the others wait in the cache.

@@ -123,3 +123,10 @@ def test_the_schedule_survives_save_and_load(loop_evidence, tmp_path):
     pts = sample_points(*live.bounds(), 3000)
     a, b = live.query(pts), loaded.query(pts)
     assert np.array_equal(a.state, b.state) and np.array_equal(a.label, b.label)
+
+
+def test_submaps_leave_the_cache_however_often_other_steps_wait(loop_evidence):
+    evs, _ = loop_evidence
+    # Re-segmenting every 2 observations leaves a step waiting on nearly every one.
+    mem = run(HierarchicalMemory(_config(segment_period=2, segment_lag=1)), evs)
+    assert any(e[0] == "deactivate" for e in mem.events)
