@@ -153,7 +153,8 @@ def _hierarchy_step(s: HierarchyState, st: IntegrateStats, *, costly: bool) -> N
     A period observation reads the map for a re-segmentation (computed on the worker, or here); cache
     maintenance becomes due every ``mapper.maintenance_period`` observations. On an observation with nothing
     costly yet, one of: apply a pending segmentation due (``segment_lag`` observations after it was read),
-    move the Gaussians the last one re-assigned, the due maintenance, file free voxels of submaps that left.
+    move the Gaussians the last one re-assigned, file free voxels of submaps that left (before maintenance:
+    left waiting, they widen the window every query and segmentation reads), the due maintenance.
     What cannot wait runs anyway: a segmentation still pending on the next period observation, a
     maintenance still due when the next one is.
     """
@@ -185,10 +186,10 @@ def _hierarchy_step(s: HierarchyState, st: IntegrateStats, *, costly: bool) -> N
         s.pending = None
     elif s.reassign_due:
         finish_reassign(s)
-    elif s.maintain_due >= 0:
-        _maintain(s, st)
     elif s.unfiled:
         file_free(s)
+    elif s.maintain_due >= 0:
+        _maintain(s, st)
 
 
 def _maintain(s: HierarchyState, st: IntegrateStats) -> None:
