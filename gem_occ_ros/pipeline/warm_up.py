@@ -5,16 +5,18 @@ predictor; doing it before the first real frame keeps the first frames from bein
 stuck. Beyond the first frame, kernels of the hierarchical memory run only once the map has rooms:
 maintenance (merge, compaction), a room leaving the local cache (compact submap, filed free space), queries
 over such a room (splat and raster of its compact arrays, decoded point queries), a glimpse into it through a
-door and its return to the cache. The warm-up drives its mapper through all of these with a configuration
-that makes them happen within a few frames (segmentation every 3 frames, a room leaves the cache 1 frame
-after its last evidence). Only the configuration's periods differ from the real map's: array types, hence the
-compiled kernels, are the same.
+door and its return to the cache, saving the map and loading it back. The warm-up drives its mapper through
+all of these with a configuration that makes them happen within a few frames (segmentation every 3 frames,
+a room leaves the cache 1 frame after its last evidence). Only the configuration's periods differ from the
+real map's: array types, hence the compiled kernels, are the same.
 """
 
 from __future__ import annotations
 
 import copy
+import tempfile
 from collections.abc import Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -62,7 +64,7 @@ def run_warm_up(mapper: Mapper, config: MapperConfig) -> None:
         Exception: whatever the throw-away mapper raises (``mapper`` itself is never touched).
     """
     # Imported here: the core pulls in numba, which ingest and synchronization alone never need.
-    from gem_occ_ros.mapper import Mapper
+    from gem_occ_ros.mapper import Mapper, load_map
 
     scratch = Mapper(warm_up_config(config), predictor=mapper.predictor)
     for step in warm_up_steps():
@@ -75,6 +77,12 @@ def run_warm_up(mapper: Mapper, config: MapperConfig) -> None:
             scratch.integrate(step)
     scratch.maintain()
     scratch.query(np.zeros((0, 3)))
+    # A map read from a file rebuilds its tables (the free-space table's inserts, the hash lists), as the
+    # node's load_map service does: the first load must not wait for numba either.
+    with tempfile.TemporaryDirectory(prefix="gem_occ_warm_up_") as tmp:
+        path = Path(tmp) / "warm_up.gemocc"
+        scratch.save(path)
+        load_map(path, predictor=mapper.predictor).query_box(_BOX[0], _BOX[1], 0.1)
 
 
 def warm_up_config(config: MapperConfig) -> MapperConfig:
