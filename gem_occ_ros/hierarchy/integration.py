@@ -168,8 +168,7 @@ def _hierarchy_step(s: HierarchyState, st: IntegrateStats, *, costly: bool) -> N
         return
     period = s.frames % h.segment_period == 0
     if s.pending is not None and period:
-        apply_segmentation(s, s.pending.result(), defer_reassign=True)
-        s.pending = None
+        _apply_pending(s)
         costly = True
     if period and explored_more(s):
         compute = functools.partial(segment_from, segment_input(s))
@@ -182,14 +181,19 @@ def _hierarchy_step(s: HierarchyState, st: IntegrateStats, *, costly: bool) -> N
     if costly:
         return
     if s.pending is not None and s.frames >= s.pending.apply_at:
-        apply_segmentation(s, s.pending.result(), defer_reassign=True)
-        s.pending = None
+        _apply_pending(s)
     elif s.reassign_due:
         finish_reassign(s)
     elif s.unfiled:
         file_free(s)
     elif s.maintain_due >= 0:
         _maintain(s, st)
+
+
+def _apply_pending(s: HierarchyState) -> None:
+    pending, s.pending = s.pending, None
+    if pending is not None:
+        apply_segmentation(s, pending.result(), defer_reassign=True)
 
 
 def _maintain(s: HierarchyState, st: IntegrateStats) -> None:

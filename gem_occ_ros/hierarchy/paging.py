@@ -24,13 +24,14 @@ from gem_occ_ros.hierarchy import lod
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.deferred import Compacted, Deferred, Leaving
 from gem_occ_ros.hierarchy.state import HierarchyState, wall_set
-from gem_occ_ros.hierarchy.submap import Submap
+from gem_occ_ros.hierarchy.submap import Submap, floor_centre
 
 __all__ = [
     "activate",
     "compact_config",
     "compact_leaving",
     "deactivate",
+    "encode_inactive",
     "enforce_budget",
     "expired",
     "file_free",
@@ -144,8 +145,8 @@ def compact_leaving(
     hi: np.ndarray, floor_z: float, cutoff: float, float16: bool, wall_min_logodds: float, voxel: float,
 ) -> Compacted:  # fmt: skip
     """A leaving submap's Gaussians (``rows``: copies of their fields) as stored: merged / pruned by ``ccfg``
-    (None: not) where they changed since ``stamp``, encoded on the anchor of its bounds ``lo``, ``hi``
-    (grown by theirs) at ``floor_z``; reads nothing else (safe on another thread)."""
+    (None: not) where they changed since ``stamp``, encoded as :func:`encode_inactive` does (the submap is
+    active, so it has no encoding of its own to keep); reads nothing else (safe on another thread)."""
     sub = GaussianStore.from_arrays(rows, cell_size=cell_size)
     if ccfg is not None and sub.n:
         # Only what changed since the submap's last compaction is visited: a room left and re-entered
@@ -153,13 +154,32 @@ def compact_leaving(
         maintain(sub, ccfg, visit=np.flatnonzero(sub.stamp > stamp))
     if sub.n:
         stamp = max(stamp, float(sub.stamp.max()))
+    g, lo, hi, walls = encode_inactive(
+        sub, lo, hi, floor_z=floor_z, prev=None, cutoff=cutoff, float16=float16,
+        wall_min_logodds=wall_min_logodds, voxel=voxel,
+    )  # fmt: skip
+    return Compacted(g, lo, hi, stamp, walls)
+
+
+def encode_inactive(
+    sub: GaussianStore, lo: np.ndarray, hi: np.ndarray, *, floor_z: float, prev: CompactGaussians | None,
+    cutoff: float, float16: bool, wall_min_logodds: float, voxel: float,
+) -> tuple[CompactGaussians, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """``sub`` as an inactive submap of bounds [``lo``, ``hi``] holds it: (compact Gaussians, the bounds grown
+    by theirs, wall voxels). Encoded on ``prev``'s anchor when there is one and its int16 range allows (the
+    Gaussians kept keep their centres exactly), else on the floor centre of the grown bounds; reads nothing
+    else (safe on another thread)."""
     b = sub.bounds(sigmas=cutoff)
     if b is not None:
         lo, hi = np.minimum(lo, b[0]), np.maximum(hi, b[1])
-    anchor = 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
-    anchor[2] = floor_z  # Submap.anchor_point
-    g = CompactGaussians.from_store(sub, anchor=anchor, float16=float16)
-    return Compacted(g, lo, hi, stamp, wall_set(sub.mu, sub.logodds, wall_min_logodds, voxel))
+    g = None
+    if prev is not None:
+        g = CompactGaussians.from_store(sub, anchor=prev.anchor, float16=float16)
+        if g.float16 != float16:  # beyond the int16 range of that anchor
+            g = None
+    if g is None:
+        g = CompactGaussians.from_store(sub, anchor=floor_centre(lo, hi, floor_z), float16=float16)
+    return g, lo, hi, wall_set(sub.mu, sub.logodds, wall_min_logodds, voxel)
 
 
 def file_free(s: HierarchyState) -> None:
@@ -232,20 +252,12 @@ def store_inactive(
     ``changed``: the box (m) of the centres that differ from what ``sm`` held (added, removed, merged);
     its summary is recomputed around them only. None: all of it.
     """
-    b = sub.bounds(sigmas=s.cfg.query_cutoff)
-    if b is not None:
-        sm.lo = np.minimum(sm.lo, b[0])
-        sm.hi = np.maximum(sm.hi, b[1])
     prev = sm.gaussians
-    g = None
-    if prev is not None:
-        # Re-encoded on the anchor it has, so the Gaussians it kept keep their int16 centres exactly.
-        g = CompactGaussians.from_store(sub, anchor=prev.anchor, float16=s.hcfg.float16)
-        if g.float16 != s.hcfg.float16:  # beyond the int16 range of that anchor
-            g = None
-    if g is None:
-        g = CompactGaussians.from_store(sub, anchor=sm.anchor_point, float16=s.hcfg.float16)
-    put_inactive(s, sm, g, prev, changed=changed, wall_ijk=s.wall_ijk(sub.mu, sub.logodds))
+    g, sm.lo, sm.hi, walls = encode_inactive(
+        sub, sm.lo, sm.hi, floor_z=sm.floor_z, prev=prev, cutoff=s.cfg.query_cutoff, float16=s.hcfg.float16,
+        wall_min_logodds=s.hcfg.wall_min_logodds, voxel=s.free.voxel,
+    )  # fmt: skip
+    put_inactive(s, sm, g, prev, changed=changed, wall_ijk=walls)
 
 
 def put_inactive(

@@ -9,7 +9,7 @@ import numpy as np
 from gem_occ_ros.hierarchy.compact import CompactFree, CompactGaussians
 from gem_occ_ros.hierarchy.summary import LodSummary
 
-__all__ = ["Submap"]
+__all__ = ["Submap", "floor_centre"]
 
 
 @dataclass
@@ -70,9 +70,7 @@ class Submap:
     @property
     def anchor_point(self) -> np.ndarray:
         """Centre of the submap's floor (origin of its compact centres and of its anchor pose)."""
-        c = 0.5 * (np.asarray(self.lo, float) + np.asarray(self.hi, float))
-        c[2] = self.floor_z
-        return c
+        return floor_centre(self.lo, self.hi, self.floor_z)
 
     def touches(self, lo: np.ndarray, hi: np.ndarray, *, margin: float = 0.0) -> bool:
         """Whether the box [lo, hi] meets the submap's bounds grown by ``margin``."""
@@ -84,3 +82,10 @@ class Submap:
         f = self.free.memory_bytes() if self.free is not None else 0
         lod = self.lod.memory_bytes() if self.lod is not None else 0
         return int(g + f + self.wall_ijk.nbytes + lod)
+
+
+def floor_centre(lo: np.ndarray, hi: np.ndarray, floor_z: float) -> np.ndarray:
+    """(3,) centre of the box [lo, hi] (m) on the floor at height ``floor_z``: ``Submap.anchor_point``."""
+    c = 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
+    c[2] = floor_z
+    return c
