@@ -34,7 +34,7 @@ import numpy as np
 
 from gem_occ_ros.core.config import CoreConfig
 from gem_occ_ros.core.evidence import EvidenceBatch
-from gem_occ_ros.core.gaussian_math import quad6
+from gem_occ_ros.core.gaussian_math import quad6, quad6_of
 from gem_occ_ros.core.spatial_hash import cell_key, find_slot, insert_slot, new_table
 from gem_occ_ros.core.store import GaussianStore
 
@@ -146,8 +146,7 @@ def _match(
                         ex = x - gx[k]
                         ey = y - gy[k]
                         ez = z - gz[k]
-                        d = p0[k] * ex * ex + p3[k] * ey * ey + p5[k] * ez * ez
-                        d += 2.0 * (p1[k] * ex * ey + p2[k] * ex * ez + p4[k] * ey * ez)
+                        d = quad6_of(p0[k], p1[k], p2[k], p3[k], p4[k], p5[k], ex, ey, ez)
                         dm[k] = d if ex * ex + ey * ey + ez * ez <= radius2 else np.inf
                     for k in range(n_c):
                         if _better(dm[k], cand_g[k], bestd, best):

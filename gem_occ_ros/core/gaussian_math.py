@@ -55,7 +55,15 @@ def inv6(
 @nb.njit(cache=True, inline="always")
 def quad6(p: Sym6, dx: float, dy: float, dz: float) -> float:
     """d^T P d for P given as an upper-triangle row ``p``."""
-    return p[0] * dx * dx + p[3] * dy * dy + p[5] * dz * dz + 2.0 * (p[1] * dx * dy + p[2] * dx * dz + p[4] * dy * dz)
+    return quad6_of(p[0], p[1], p[2], p[3], p[4], p[5], dx, dy, dz)
+
+
+@nb.njit(cache=True, inline="always")
+def quad6_of(
+    p0: float, p1: float, p2: float, p3: float, p4: float, p5: float, dx: float, dy: float, dz: float
+) -> float:
+    """:func:`quad6` of the upper triangle given entry by entry (a loop over one array per entry vectorizes)."""
+    return p0 * dx * dx + p3 * dy * dy + p5 * dz * dz + 2.0 * (p1 * dx * dy + p2 * dx * dz + p4 * dy * dz)
 
 
 @nb.njit(cache=True, inline="always")
